@@ -254,8 +254,7 @@ class SceneViewer:
         if data is None:
             data = mujoco.MjData(model)
         self.update(data)
-        extent = max(float(model.stat.extent), 0.3)
-        self.set_camera(camera if camera is not None else np.array([1.0, -1.1, 0.8]) * 1.3 * extent)
+        self.set_camera(camera if camera is not None else self._default_eye(data))
 
     # ---- the MuJoCo model ---------------------------------------------------------------
     def _body_path(self, body: int) -> str:
@@ -277,6 +276,13 @@ class SceneViewer:
             node.set_transform(T_body_geom)
             drawn.add(body)
         self._bodies = [(b, self._body_path(b)) for b in sorted(drawn) if b != 0]
+
+    def _default_eye(self, data: mujoco.MjData) -> np.ndarray:
+        """An eye that sees every drawn geom but planes (floors) from the front right, above."""
+        m = self.model
+        drawn = [g for g in range(m.ngeom) if is_visible(m, g) and m.geom_type[g] != mujoco.mjtGeom.mjGEOM_PLANE]
+        reach = max([np.linalg.norm(data.geom_xpos[g]) + m.geom_rbound[g] for g in drawn], default=1.0)
+        return np.array([1.0, -1.1, 0.8]) / np.linalg.norm([1.0, -1.1, 0.8]) * 2.2 * max(reach, 0.2)
 
     def update(self, data: mujoco.MjData) -> None:
         """Move the drawn bodies to ``data``'s poses (one transform per moving body)."""
@@ -340,6 +346,10 @@ class SceneViewer:
     def jupyter_cell(self, height: int = 500):
         """The live viewer as an IPython HTML iframe (make it the last expression of a cell)."""
         return self.vis.jupyter_cell(height=height)
+
+    def render_static(self, height: int = 500):
+        """A snapshot of the scene as an IPython HTML iframe that needs no server (remote kernels)."""
+        return self.vis.render_static(height=height)
 
     def static_html(self, path: str | Path) -> Path:
         """Write the scene as a standalone HTML page (meshcat's JS inline; opens offline)."""

@@ -173,4 +173,4 @@ def test_workcell_robots_show(empty_page, tmp_path):
     if not hasattr(workcell, "Workcell"):
         pytest.skip("actnerf_lite.sim.workcell has no Workcell yet")
     page = screenshot(viz.static_html(workcell.Workcell(), tmp_path / "workcell.html"), tmp_path)
-    assert count(page, "white") > count(empty_page, "white") + 1500  # the off-white Pandas
+    assert count(page, "white") > count(empty_page, "white") + 2500  # the off-white Pandas
