@@ -1,0 +1,114 @@
+"""Ground-truth views of an object alone (no table, black background) and the standard pose sets.
+
+All poses here are camera-to-object (``T_obj_cam``), 4x4, camera looking along its -z at the
+object's origin. The validation set is a Fibonacci sphere at ``obj.view_radius``; a view is
+"exposed" when its camera is above the object's centre (z > 0), as in the paper's PSNR split.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.spatial.transform import Rotation
+
+from actnerf_lite.cameras import Intrinsics, zdepth_to_ray_depth
+from actnerf_lite.geometry import fibonacci_sphere, hemisphere_fibonacci, look_at
+from actnerf_lite.objects import ObjectModel, add_object_to_spec, configure_flat_lighting, mujoco
+from actnerf_lite.sim.render import SceneRenderer, add_render_camera
+
+#: Elevation bands (degrees) of the training pose sets; ``None`` means the full sphere.
+TRAINING_KINDS: dict[str, tuple[float, float] | None] = {
+    "top": (35.0, 85.0),
+    "hemisphere": (10.0, 85.0),
+    "sphere": None,
+}
+_RADIUS_JITTER = 0.05  # relative, uniform +-
+
+
+@dataclass
+class GroundTruthViews:
+    """A batch of rendered views: colours in [0, 1] (black off the object), depth along each ray in
+    metres (0 off the object), the object mask, the camera-to-object poses and the intrinsics."""
+
+    rgb: np.ndarray  # (B, H, W, 3) float32
+    depth: np.ndarray  # (B, H, W) float32
+    mask: np.ndarray  # (B, H, W) bool
+    poses: np.ndarray  # (B, 4, 4)
+    intr: Intrinsics
+
+    def __len__(self) -> int:
+        return len(self.poses)
+
+
+class GroundTruthRenderer:
+    """Renders an object alone in a flat-lit scene, from camera poses in the object frame."""
+
+    def __init__(self, obj: ObjectModel, intr: Intrinsics) -> None:
+        spec = mujoco.MjSpec()
+        spec.modelname = f"gt_{obj.name}"
+        configure_flat_lighting(spec)
+        add_object_to_spec(spec, obj, name="object", free_joint=False)
+        add_render_camera(spec)
+        self.model = spec.compile()
+        self.data = mujoco.MjData(self.model)
+        mujoco.mj_forward(self.model, self.data)
+        self.obj, self.intr = obj, intr
+        self.geom_id = self.model.geom("object_visual").id
+        self._renderer = SceneRenderer(self.model, intr.height, intr.width)
+
+    def render(self, T_obj_cam: np.ndarray) -> GroundTruthViews:
+        """Render a (B, 4, 4) (or a single (4, 4)) stack of camera-to-object poses."""
+        poses = np.asarray(T_obj_cam, dtype=float)
+        if poses.ndim == 2:
+            poses = poses[None]
+        B, H, W = len(poses), self.intr.height, self.intr.width
+        rgb = np.zeros((B, H, W, 3), np.float32)
+        depth = np.zeros((B, H, W), np.float32)
+        mask = np.zeros((B, H, W), bool)
+        for b, T in enumerate(poses):
+            f = self._renderer.render(self.data, T, self.intr.fovy_deg)
+            m = f.seg == self.geom_id
+            mask[b] = m
+            rgb[b][m] = f.rgb[m].astype(np.float32) / 255.0
+            depth[b][m] = zdepth_to_ray_depth(f.depth, self.intr)[m]
+        return GroundTruthViews(rgb=rgb, depth=depth, mask=mask, poses=poses.copy(), intr=self.intr)
+
+    def close(self) -> None:
+        """Release the OpenGL context."""
+        self._renderer.close()
+
+    def __enter__(self) -> "GroundTruthRenderer":
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+
+def validation_poses(obj: ObjectModel, n: int = 64) -> np.ndarray:
+    """``n`` cameras on a Fibonacci full sphere of radius ``obj.view_radius``, looking at the
+    origin, shape (n, 4, 4). Deterministic."""
+    return look_at(fibonacci_sphere(n, obj.view_radius))
+
+
+def exposed_mask(poses: np.ndarray) -> np.ndarray:
+    """True for views whose camera is above the object's centre (z > 0), shape (n,)."""
+    return np.asarray(poses)[:, 2, 3] > 0.0
+
+
+def training_poses(obj: ObjectModel, kind: str, n: int, seed: int) -> np.ndarray:
+    """``n`` training cameras looking at the origin, (n, 4, 4).
+
+    ``kind``: ``"top"`` (elevation 35-85 deg), ``"hemisphere"`` (10-85 deg) or ``"sphere"``
+    (all directions). Directions are Fibonacci-spread, turned by a seeded random rotation about z;
+    radii are ``obj.view_radius`` with a +-5 % seeded jitter.
+    """
+    if kind not in TRAINING_KINDS:
+        raise ValueError(f"unknown training pose kind {kind!r}: choose one of {', '.join(TRAINING_KINDS)}")
+    if n <= 0:
+        raise ValueError(f"n must be positive, got {n}")
+    rng = np.random.default_rng(seed)
+    band = TRAINING_KINDS[kind]
+    dirs = fibonacci_sphere(n) if band is None else hemisphere_fibonacci(n, 1.0, *band)
+    dirs = dirs @ Rotation.from_euler("z", rng.uniform(0.0, 2 * np.pi)).as_matrix().T
+    radii = obj.view_radius * (1.0 + rng.uniform(-_RADIUS_JITTER, _RADIUS_JITTER, size=n))
+    return look_at(dirs * radii[:, None])

@@ -1,0 +1,158 @@
+"""The benchmark objects: sizes, textures, hollowness, loading errors, user meshes, MuJoCo bodies."""
+from __future__ import annotations
+
+import itertools
+import math
+
+import numpy as np
+import pytest
+
+from actnerf_lite.cameras import Intrinsics
+from actnerf_lite.geometry import look_at
+from actnerf_lite.objects import (OBJECT_NAMES, FLAT_AMBIENT, OBJECT_EMISSION, add_object_to_spec,
+                                  configure_flat_lighting, load_object, mujoco)
+from actnerf_lite.views import GroundTruthRenderer
+
+STATED = {  # x, y, z in metres
+    "basket": (0.12, 0.072, 0.066),
+    "cheezit": (0.06, 0.158, 0.21),
+    "mug": (0.108, 0.078, 0.085),
+    "rubiks": (0.057, 0.057, 0.057),
+    "spam": (0.102, 0.051, 0.083),
+}
+INTR = Intrinsics(48, 48, 45.0)
+
+
+def canonical_eyes(r: float) -> np.ndarray:
+    """Cameras on +x, -x, +y, -y, +z (top), -z (bottom)."""
+    return np.array([[r, 0, 0], [-r, 0, 0], [0, r, 0], [0, -r, 0], [0, 0, r], [0, 0, -r]], float)
+
+
+@pytest.fixture(scope="module")
+def canonical_views():
+    """The six canonical views of every object: ((6, H, W, 3) images, (6, 3) mean object colours)."""
+    out = {}
+    for name in OBJECT_NAMES:
+        obj = load_object(name)
+        with GroundTruthRenderer(obj, INTR) as gt:
+            v = gt.render(look_at(canonical_eyes(obj.view_radius)))
+        out[name] = v, np.stack([v.rgb[i][v.mask[i]].mean(axis=0) for i in range(6)])
+    return out
+
+
+@pytest.mark.parametrize("name", OBJECT_NAMES)
+def test_extents_frame_and_properties(name):
+    obj = load_object(name)
+    np.testing.assert_allclose(obj.extents, STATED[name], atol=0.002)
+    v = obj.mesh.vertices
+    np.testing.assert_allclose((v.min(0) + v.max(0)) / 2, 0.0, atol=1e-9)  # bbox-centred
+    assert obj.texture.dtype == np.uint8 and obj.texture.ndim == 3 and obj.texture.shape[2] == 3
+    assert obj.mesh.visual.uv.shape == (len(v), 2)
+    assert 0.15 <= obj.view_radius <= 0.6
+    assert obj.box_half_size >= 0.5 * obj.extents.max() * 1.05
+    assert obj.mesh.volume > 0  # faces point outward
+    assert obj.collision and obj.mass > 0
+
+
+def test_graspable_widths():
+    assert load_object("basket").extents[:2].min() <= 0.075
+    mug = load_object("mug")
+    assert mug.extents[1] <= 0.078 + 1e-9  # body diameter (the handle lies along +x)
+
+
+@pytest.mark.parametrize("name", OBJECT_NAMES)
+def test_faces_distinct_and_bottom_unlike_the_rest(name, canonical_views):
+    views, means = canonical_views[name]
+    for i, j in itertools.combinations(range(6), 2):
+        union = views.mask[i] | views.mask[j]
+        diff = np.abs(views.rgb[i] - views.rgb[j])[union].mean()
+        assert diff > 0.05, f"{name}: views {i} and {j} look alike ({diff:.3f})"
+    bottom = means[5]
+    assert np.linalg.norm(bottom - means[4]) > 0.1, f"{name}: bottom looks like the top"
+    assert min(np.linalg.norm(bottom - m) for m in means[:5]) > 0.05
+
+
+@pytest.mark.parametrize("name", OBJECT_NAMES)
+def test_texture_is_patterned_not_flat(name):
+    tex = load_object(name).texture.astype(float)
+    h, w = tex.shape[:2]
+    for r, c in itertools.product(range(2), range(4)):  # every used atlas cell varies inside
+        cell = tex[r * h // 4:(r + 1) * h // 4, c * w // 4:(c + 1) * w // 4]
+        if cell.std() > 0:
+            assert cell.std() > 10
+
+
+def test_mug_is_hollow():
+    mug = load_object("mug")
+    # Axis of the body: the bbox centre is shifted toward the handle (+x) by half the handle length.
+    axis_x = -(mug.extents[0] - mug.extents[1]) / 2
+    d = 0.3
+    T = look_at(np.array([axis_x, 0.0, d]), np.array([axis_x, 0.0, 0.0]))
+    with GroundTruthRenderer(mug, Intrinsics(33, 33, 30.0)) as gt:
+        v = gt.render(T)
+    centre = v.depth[0, 16, 16]
+    inside_bottom = d - (-mug.height / 2 + 0.006)
+    assert abs(centre - inside_bottom) < 0.002, (centre, inside_bottom)
+    assert centre > d - mug.height / 2 + 0.05  # far below the rim
+
+
+def test_unknown_name_lists_valid_names():
+    with pytest.raises(ValueError) as e:
+        load_object("banana")
+    for name in OBJECT_NAMES:
+        assert name in str(e.value)
+    assert ".obj" in str(e.value)
+
+
+def test_missing_file(tmp_path):
+    missing = tmp_path / "nothing.obj"
+    with pytest.raises(FileNotFoundError, match="nothing.obj"):
+        load_object(str(missing))
+
+
+@pytest.mark.parametrize("size", [0.0, -0.1, math.nan, math.inf])
+def test_bad_size(size):
+    with pytest.raises(ValueError, match="size"):
+        load_object("mug", size=size)
+
+
+def test_rescale_named_object():
+    obj = load_object("cheezit", size=0.1)
+    assert obj.extents.max() == pytest.approx(0.1)
+    np.testing.assert_allclose(obj.extents / obj.extents.max(), np.array(STATED["cheezit"]) / 0.21, atol=1e-6)
+
+
+def test_user_obj_round_trip(tmp_path):
+    spam = load_object("spam")
+    path = spam.export(tmp_path / "spam")
+    assert {p.name for p in path.parent.iterdir()} >= {"mesh.obj", "material.mtl", "texture.png"}
+    user = load_object(str(path), size=0.2)
+    assert user.extents.max() == pytest.approx(0.2, abs=1e-6)
+    np.testing.assert_allclose(user.extents, spam.extents * 0.2 / spam.extents.max(), atol=1e-5)
+    assert user.texture.shape == spam.texture.shape
+    np.testing.assert_allclose(user.uv, spam.uv, atol=1e-5)
+    same_units = load_object(str(path))
+    np.testing.assert_allclose(same_units.extents, spam.extents, atol=1e-5)
+    assert user.collision[0].type == "hull" and user.mass > 0
+    with GroundTruthRenderer(user, INTR) as gt:  # a user mesh renders like a built-in one
+        assert gt.render(look_at(np.array([0.0, -0.5, 0.1]))).mask.any()
+
+
+def test_add_object_to_spec_body_mass_and_flat_material():
+    spec = mujoco.MjSpec()
+    spec.worldbody.add_light(name="sun", pos=[0, 0, 1], diffuse=[1, 1, 1])
+    configure_flat_lighting(spec)
+    obj = load_object("mug")
+    add_object_to_spec(spec, obj, name="cup", pos=(0.0, 0.0, 0.5))
+    model = spec.compile()
+    assert model.body("cup").mass[0] == pytest.approx(obj.mass, rel=1e-6)
+    vis = model.geom("cup_visual")
+    assert vis.contype[0] == 0 and vis.conaffinity[0] == 0
+    assert model.njnt == 1 and model.jnt_type[0] == mujoco.mjtJoint.mjJNT_FREE
+    mat = model.mat("cup_mat")
+    assert mat.specular[0] == 0 and mat.shininess[0] == 0 and mat.reflectance[0] == 0
+    assert FLAT_AMBIENT + OBJECT_EMISSION == pytest.approx(1.0)
+    np.testing.assert_allclose(model.vis.headlight.diffuse, 0.0)
+    assert model.light_active[0] == 0
+    # The collision geoms (walls, bottom, handle) hold the object above a floor-free world at rest.
+    assert sum(model.geom_group[i] == 3 for i in range(model.ngeom)) == len(obj.collision)

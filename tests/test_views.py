@@ -1,0 +1,128 @@
+"""Ground-truth rendering and pose sets: masks, depth accuracy, pose invariance, GL errors, speed."""
+from __future__ import annotations
+
+import time
+
+import numpy as np
+import pytest
+
+from actnerf_lite.cameras import Intrinsics
+from actnerf_lite.geometry import elevation_deg, look_at, make_pose
+from actnerf_lite.objects import add_object_to_spec, configure_flat_lighting, load_object, mujoco
+from actnerf_lite.sim import render as render_mod
+from actnerf_lite.sim.render import SceneRenderer, add_render_camera
+from actnerf_lite.views import (GroundTruthRenderer, exposed_mask, training_poses,
+                                validation_poses)
+from scipy.spatial.transform import Rotation
+
+INTR = Intrinsics(64, 64, 45.0)
+
+
+@pytest.fixture(scope="module")
+def cube():
+    return load_object("rubiks")
+
+
+@pytest.fixture(scope="module")
+def cube_renderer(cube):
+    with GroundTruthRenderer(cube, INTR) as gt:
+        yield gt
+
+
+def test_validation_views_shapes_mask_depth_and_speed(cube, cube_renderer):
+    poses = validation_poses(cube, 64)
+    assert poses.shape == (64, 4, 4)
+    np.testing.assert_allclose(np.linalg.norm(poses[:, :3, 3], axis=1), cube.view_radius)
+    t0 = time.perf_counter()
+    v = cube_renderer.render(poses)
+    seconds = time.perf_counter() - t0
+    assert seconds < 5.0, f"64 views took {seconds:.2f} s"
+    assert v.rgb.shape == (64, 64, 64, 3) and v.rgb.dtype == np.float32
+    assert v.depth.shape == (64, 64, 64) and v.mask.dtype == bool
+    assert 0.0 <= v.rgb.min() and v.rgb.max() <= 1.0
+    np.testing.assert_array_equal(v.mask, v.depth > 0)
+    assert np.all(v.rgb[~v.mask] == 0.0)  # black background
+    assert v.mask.mean(axis=(1, 2)).min() > 0.1  # the object fills a good part of every frame
+
+
+def test_depth_face_on_cube(cube, cube_renderer):
+    d = 0.2
+    v = cube_renderer.render(look_at(np.array([d, 0.0, 0.0])))
+    half = cube.extents[0] / 2
+    # The 4 central pixels' rays are within 0.5 px of the axis: ray depth ~ z-depth there.
+    centre = v.depth[0, 31:33, 31:33]
+    focal = INTR.focal
+    ray_factor = np.sqrt(1 + 2 * (0.5 / focal) ** 2)
+    np.testing.assert_allclose(centre / ray_factor, d - half, atol=0.001)
+
+
+def test_ray_depth_off_axis(cube, cube_renderer):
+    """Depth is measured along each ray: a flat face seen face-on gets deeper toward the border."""
+    d = 0.2
+    v = cube_renderer.render(look_at(np.array([d, 0.0, 0.0])))
+    row = v.depth[0, 32][v.mask[0, 32]]
+    assert row[0] > row[len(row) // 2]
+
+
+def test_colour_is_pose_invariant(cube, cube_renderer):
+    """The +x face seen by a +x camera equals the same face after turning the object so that it
+    faces +y, seen by a +y camera (here: the camera pose expressed in the turned object's frame)."""
+    d = 0.2
+    T_front = look_at(np.array([d, 0.0, 0.0]))
+    ref = cube_renderer.render(T_front)
+    # Rotate the object by 90 deg about z in a world scene, then look from +y.
+    spec = mujoco.MjSpec()
+    configure_flat_lighting(spec)
+    q = Rotation.from_euler("z", 90, degrees=True).as_quat()
+    add_object_to_spec(spec, cube, pos=(0.1, 0.2, 0.3), quat=(q[3], q[0], q[1], q[2]), free_joint=False)
+    add_render_camera(spec)
+    model = spec.compile()
+    data = mujoco.MjData(model)
+    mujoco.mj_forward(model, data)
+    with SceneRenderer(model, INTR.height, INTR.width) as r:
+        f = r.render(data, look_at(np.array([0.1, 0.2 + d, 0.3]), np.array([0.1, 0.2, 0.3])), INTR.fovy_deg)
+    m = f.seg == model.geom("object_visual").id
+    a = ref.rgb[0][ref.mask[0]].mean(axis=0)
+    b = (f.rgb[m].astype(np.float32) / 255.0).mean(axis=0)
+    np.testing.assert_allclose(a, b, atol=2 / 255)
+    # And with a camera rolled about its axis and tilted, the face's texel colours stay the same.
+    tilted = look_at(np.array([d, 0.05, 0.05])) @ make_pose(Rotation.from_euler("z", 30, degrees=True).as_matrix(), np.zeros(3))
+    c = cube_renderer.render(tilted)
+    assert np.abs(c.rgb[0][c.mask[0]].mean(0) - a).max() < 0.15
+
+
+def test_exposed_and_training_poses(cube):
+    val = validation_poses(cube, 64)
+    exp = exposed_mask(val)
+    assert exp.sum() == 32 and np.all(val[exp, 2, 3] > 0)
+    for kind, lo, hi in (("top", 35, 85), ("hemisphere", 10, 85), ("sphere", -90, 90)):
+        p = training_poses(cube, kind, 20, seed=3)
+        assert p.shape == (20, 4, 4)
+        el = elevation_deg(p[:, :3, 3])
+        assert el.min() >= lo - 1e-6 and el.max() <= hi + 1e-6
+        r = np.linalg.norm(p[:, :3, 3], axis=1)
+        assert np.all(np.abs(r / cube.view_radius - 1) <= 0.05 + 1e-9)
+        # looking at the origin
+        fwd = -p[:, :3, 2]
+        np.testing.assert_allclose(np.einsum("ij,ij->i", fwd, -p[:, :3, 3] / r[:, None]), 1.0, atol=1e-9)
+        np.testing.assert_array_equal(p, training_poses(cube, kind, 20, seed=3))  # deterministic
+    assert not np.allclose(training_poses(cube, "top", 20, 1), training_poses(cube, "top", 20, 2))
+    with pytest.raises(ValueError, match="top, hemisphere, sphere"):
+        training_poses(cube, "everywhere", 5, 0)
+
+
+def test_scene_renderer_needs_its_camera(cube):
+    spec = mujoco.MjSpec()
+    add_object_to_spec(spec, cube)
+    with pytest.raises(ValueError, match="add_render_camera"):
+        SceneRenderer(spec.compile(), 16, 16)
+
+
+def test_no_gl_backend_error_is_clear(cube, monkeypatch):
+    def broken(*args, **kwargs):
+        raise mujoco.FatalError("gladLoadGL error")
+
+    monkeypatch.setattr(render_mod.mujoco, "Renderer", broken)
+    with pytest.raises(RuntimeError, match="MUJOCO_GL=egl") as e:
+        GroundTruthRenderer(cube, INTR)
+    assert "EGL" in str(e.value) and "gladLoadGL" in str(e.value)
