@@ -308,7 +308,7 @@ class SceneViewer:
         self.vis[name].set_object(mg.LineSegments(geometry, mg.LineBasicMaterial(vertexColors=True)))
 
     def show_candidates(self, poses_or_positions: np.ndarray, values: np.ndarray | None = None,
-                        cmap: str = "viridis", size: float = 0.015, name: str = "candidates") -> None:
+                        cmap: str = "viridis", size: float = 0.025, name: str = "candidates") -> None:
         """Candidate views as points coloured by ``values`` (N,) through ``cmap``.
 
         Accepts positions (N, 3) or camera-to-world poses (N, 4, 4); for poses a short line

@@ -113,7 +113,9 @@ def test_static_page_shows_geom_colours_and_follows_update(model, empty_page, tm
 
 
 def test_static_page_is_offline(model, tmp_path):
-    html = viz.static_html(model, tmp_path / "scene.html").read_text()
+    poses = look_at(fibonacci_sphere(6, 0.5), (0.0, 0.0, 0.0))
+    html = viz.static_html(model, tmp_path / "scene.html", frustums=poses, candidates=poses,
+                           values=np.arange(6), mesh=trimesh.creation.icosphere(1, 0.05)).read_text()
     assert "MeshCat.Viewer" in html and len(html) > 500_000  # meshcat's JS is inline
     assert not re.search(r"""(src|href)\s*=\s*["']?(https?:)?//""", html)
     assert not re.search(r"""fetch\(\s*["'](?!data:)""", html)  # the scene comes from data: URLs
