@@ -32,6 +32,7 @@ import trimesh
 from PIL import Image
 
 from actnerf_lite.cameras import Intrinsics
+from actnerf_lite.geometry import make_pose, matrix_from_quat_wxyz
 
 #: geoms in this group or above are collision-only helpers and are not drawn
 HIDDEN_GROUP = 3
@@ -56,18 +57,6 @@ def _material(rgba: np.ndarray, texture: mg.Texture | None = None, vertex_colors
     return mg.MeshLambertMaterial(
         color=0xFFFFFF if texture is not None or vertex_colors else _hex(rgba),
         opacity=alpha, transparent=alpha < 1.0, map=texture, vertexColors=vertex_colors)
-
-
-def _pose(pos: np.ndarray, quat_wxyz: np.ndarray | None = None, mat: np.ndarray | None = None) -> np.ndarray:
-    """4x4 pose from a position and either a MuJoCo quaternion or a 3x3 (or flat 9) rotation."""
-    T = np.eye(4)
-    if mat is None:
-        rot = np.zeros(9)
-        mujoco.mju_quat2Mat(rot, np.asarray(quat_wxyz, float))
-        mat = rot
-    T[:3, :3] = np.asarray(mat, float).reshape(3, 3)
-    T[:3, 3] = pos
-    return T
 
 
 def _colors(values: np.ndarray, cmap: str = "viridis") -> np.ndarray:
@@ -173,7 +162,7 @@ def _mesh_geometry(model: mujoco.MjModel, geom: int, textured: bool) -> mg.Geome
 def geom_object(model: mujoco.MjModel, geom: int) -> tuple[mg.Mesh, np.ndarray] | None:
     """The meshcat object of one geom and its pose in its body's frame, or None if not drawable."""
     gtype, size = model.geom_type[geom], model.geom_size[geom]
-    T = _pose(model.geom_pos[geom], model.geom_quat[geom])
+    T = make_pose(matrix_from_quat_wxyz(model.geom_quat[geom]), model.geom_pos[geom])
     texture = _mujoco_texture(model, geom) if gtype == mujoco.mjtGeom.mjGEOM_MESH else None
     G = mujoco.mjtGeom
     if gtype == G.mjGEOM_BOX:
@@ -289,7 +278,7 @@ class SceneViewer:
         if not np.any(data.xmat[0]):  # a fresh MjData: positions not computed yet
             mujoco.mj_kinematics(self.model, data)
         for body, path in self._bodies:
-            self.vis[path].set_transform(_pose(data.xpos[body], mat=data.xmat[body]))
+            self.vis[path].set_transform(make_pose(data.xmat[body].reshape(3, 3), data.xpos[body]))
 
     # ---- overlays ------------------------------------------------------------------------
     def show_frustums(self, poses: np.ndarray, intr: Intrinsics, colors: np.ndarray | None = None,
