@@ -7,6 +7,7 @@ object's origin. The validation set is a Fibonacci sphere at ``obj.view_radius``
 from __future__ import annotations
 
 from dataclasses import dataclass
+from pathlib import Path
 
 import numpy as np
 from scipy.spatial.transform import Rotation
@@ -38,6 +39,33 @@ class GroundTruthViews:
 
     def __len__(self) -> int:
         return len(self.poses)
+
+    def save(self, path: str | Path) -> Path:
+        """Write the views to a compressed ``.npz`` (colours stored exactly as uint8)."""
+        path = Path(path)
+        path.parent.mkdir(parents=True, exist_ok=True)
+        np.savez_compressed(path, rgb=np.round(self.rgb * 255).astype(np.uint8), depth=self.depth,
+                            mask=self.mask, poses=self.poses, exposed=exposed_mask(self.poses),
+                            intr=np.array([self.intr.width, self.intr.height, self.intr.fovy_deg]))
+        return path
+
+    @classmethod
+    def load(cls, path: str | Path) -> "GroundTruthViews":
+        """Read views written by :meth:`save`."""
+        with np.load(path) as z:
+            w, h, fovy = z["intr"]
+            return cls(rgb=z["rgb"].astype(np.float32) / 255.0, depth=z["depth"], mask=z["mask"],
+                       poses=z["poses"], intr=Intrinsics(int(w), int(h), float(fovy)))
+
+    def grid(self, ncols: int = 8) -> np.ndarray:
+        """All views tiled into one uint8 image (row-major, black padding)."""
+        n, h, w = self.rgb.shape[:3]
+        nrows = -(-n // ncols)
+        sheet = np.zeros((nrows * h, ncols * w, 3), np.uint8)
+        for i, img in enumerate(np.round(self.rgb * 255).astype(np.uint8)):
+            r, c = divmod(i, ncols)
+            sheet[r * h:(r + 1) * h, c * w:(c + 1) * w] = img
+        return sheet
 
 
 class GroundTruthRenderer:
@@ -82,6 +110,12 @@ class GroundTruthRenderer:
 
     def __exit__(self, *exc) -> None:
         self.close()
+
+
+def canonical_poses(obj: ObjectModel) -> np.ndarray:
+    """The six axis views at ``obj.view_radius``: from +x, -x, +y, -y, the top and the bottom."""
+    eyes = np.vstack([np.eye(3), -np.eye(3)])[[0, 3, 1, 4, 2, 5]] * obj.view_radius
+    return look_at(eyes)
 
 
 def validation_poses(obj: ObjectModel, n: int = 64) -> np.ndarray:

@@ -11,7 +11,7 @@ from actnerf_lite.cameras import Intrinsics
 from actnerf_lite.geometry import look_at
 from actnerf_lite.objects import (OBJECT_NAMES, FLAT_AMBIENT, OBJECT_EMISSION, add_object_to_spec,
                                   configure_flat_lighting, load_object, mujoco)
-from actnerf_lite.views import GroundTruthRenderer
+from actnerf_lite.views import GroundTruthRenderer, canonical_poses
 
 STATED = {  # x, y, z in metres
     "basket": (0.12, 0.072, 0.066),
@@ -23,11 +23,6 @@ STATED = {  # x, y, z in metres
 INTR = Intrinsics(48, 48, 45.0)
 
 
-def canonical_eyes(r: float) -> np.ndarray:
-    """Cameras on +x, -x, +y, -y, +z (top), -z (bottom)."""
-    return np.array([[r, 0, 0], [-r, 0, 0], [0, r, 0], [0, -r, 0], [0, 0, r], [0, 0, -r]], float)
-
-
 @pytest.fixture(scope="module")
 def canonical_views():
     """The six canonical views of every object: ((6, H, W, 3) images, (6, 3) mean object colours)."""
@@ -35,7 +30,7 @@ def canonical_views():
     for name in OBJECT_NAMES:
         obj = load_object(name)
         with GroundTruthRenderer(obj, INTR) as gt:
-            v = gt.render(look_at(canonical_eyes(obj.view_radius)))
+            v = gt.render(canonical_poses(obj))  # +x, -x, +y, -y, top, bottom
         out[name] = v, np.stack([v.rgb[i][v.mask[i]].mean(axis=0) for i in range(6)])
     return out
 
@@ -156,3 +151,18 @@ def test_add_object_to_spec_body_mass_and_flat_material():
     assert model.light_active[0] == 0
     # The collision geoms (walls, bottom, handle) hold the object above a floor-free world at rest.
     assert sum(model.geom_group[i] == 3 for i in range(model.ngeom)) == len(obj.collision)
+
+
+@pytest.mark.parametrize("name", OBJECT_NAMES)
+def test_collision_rests_on_its_bottom(name):
+    """Dropped 1 cm onto a floor, the collision primitives hold the object upright at z = height/2."""
+    obj = load_object(name)
+    spec = mujoco.MjSpec()
+    spec.worldbody.add_geom(type=mujoco.mjtGeom.mjGEOM_PLANE, size=[1, 1, 0.1])
+    add_object_to_spec(spec, obj, pos=(0.0, 0.0, obj.height / 2 + 0.01))
+    model = spec.compile()
+    data = mujoco.MjData(model)
+    mujoco.mj_step(model, data, 500)
+    assert data.qpos[2] == pytest.approx(obj.height / 2, abs=0.001)
+    assert abs(data.qpos[3]) == pytest.approx(1.0, abs=1e-4)  # no tilt
+    np.testing.assert_allclose(data.qvel, 0.0, atol=1e-2)

@@ -11,8 +11,8 @@ from actnerf_lite.geometry import elevation_deg, look_at, make_pose
 from actnerf_lite.objects import add_object_to_spec, configure_flat_lighting, load_object, mujoco
 from actnerf_lite.sim import render as render_mod
 from actnerf_lite.sim.render import SceneRenderer, add_render_camera
-from actnerf_lite.views import (GroundTruthRenderer, exposed_mask, training_poses,
-                                validation_poses)
+from actnerf_lite.views import (GroundTruthRenderer, GroundTruthViews, canonical_poses, exposed_mask,
+                                training_poses, validation_poses)
 from scipy.spatial.transform import Rotation
 
 INTR = Intrinsics(64, 64, 45.0)
@@ -126,3 +126,25 @@ def test_no_gl_backend_error_is_clear(cube, monkeypatch):
     with pytest.raises(RuntimeError, match="MUJOCO_GL=egl") as e:
         GroundTruthRenderer(cube, INTR)
     assert "EGL" in str(e.value) and "gladLoadGL" in str(e.value)
+
+
+def test_canonical_poses_and_saved_views_round_trip(cube, tmp_path):
+    import importlib.util
+    from pathlib import Path
+
+    P = canonical_poses(cube)
+    np.testing.assert_allclose(P[:, :3, 3] / cube.view_radius,
+                               [[1, 0, 0], [-1, 0, 0], [0, 1, 0], [0, -1, 0], [0, 0, 1], [0, 0, -1]], atol=1e-12)
+    script = Path(__file__).resolve().parents[1] / "data_gen" / "make_validation_views.py"
+    spec = importlib.util.spec_from_file_location("make_validation_views", script)
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    (path,) = mod.make_validation_views(tmp_path, ["rubiks"], n=8, res=16)
+    loaded = GroundTruthViews.load(path)
+    assert (tmp_path / "rubiks.png").is_file()
+    with GroundTruthRenderer(cube, Intrinsics(16, 16, 45.0)) as gt:
+        fresh = gt.render(validation_poses(cube, 8))
+    np.testing.assert_array_equal(loaded.mask, fresh.mask)
+    np.testing.assert_allclose(loaded.rgb, fresh.rgb, atol=1e-6)
+    np.testing.assert_allclose(loaded.depth, fresh.depth)
+    assert loaded.intr == fresh.intr and loaded.grid(4).shape == (32, 64, 3)
