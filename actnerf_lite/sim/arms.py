@@ -28,6 +28,20 @@ FINGER_OPEN = 0.04
 PEAK_SPEED = 0.5
 POS_TOL_M = 0.005
 ROT_TOL_DEG = 2.0
+#: Extra IK starts (q2, q4, q6) tried after home: folded close, stretched out, wrist bent.
+SEED_VARIANTS = ((-0.3, -2.8, 1.0), (0.6, -1.6, 0.8), (0.2, -2.2, 1.5))
+
+
+def seed_postures(azimuth: float) -> list[np.ndarray]:
+    """IK starting postures turned toward ``azimuth`` (rad, in the arm's base frame): home first."""
+    home = HOME.copy()
+    home[0] = azimuth
+    out = [home]
+    for q2, q4, q6 in SEED_VARIANTS:
+        v = home.copy()
+        v[[1, 3, 5]] = q2, q4, q6
+        out.append(v)
+    return out
 
 
 @dataclass

@@ -31,9 +31,9 @@ from actnerf_lite import geometry as geo  # noqa: E402
 from actnerf_lite.cameras import Intrinsics  # noqa: E402
 from actnerf_lite.sim.render import SceneRenderer, add_render_camera  # noqa: E402
 from actnerf_lite.sim.arms import (  # noqa: E402
-   FINGER_OPEN, HOME, PARK, POS_TOL_M, ROT_TOL_DEG, ArmHandles, ArmIK,
+   FINGER_OPEN, PARK, POS_TOL_M, ROT_TOL_DEG, ArmHandles, ArmIK,
                                    CollisionChecker, IKResult, PEAK_SPEED, ReachGrid, _has_ancestor,
-                                   interpolate_map, min_jerk, min_jerk_duration, site_pose)
+                                   interpolate_map, min_jerk, min_jerk_duration, seed_postures, site_pose)
 
 ARM_NAMES: tuple[str, str] = ("left", "right")
 CAMERA_FOVY_DEG = 45.0
@@ -41,7 +41,7 @@ CAMERA_FOVY_DEG = 45.0
 SIGMA_POS_M = 0.007
 SIGMA_ROT_DEG = 3.0
 #: Bump when anything that changes reachability results changes (IK, collision rules).
-REACH_MAP_VERSION = 1
+REACH_MAP_VERSION = 2
 
 
 @dataclass(frozen=True)
@@ -379,7 +379,7 @@ class Workcell:
         ik = self._ik[arm]
         look = max(0.05, float(np.dot(c - T[:3, 3], -T[:3, 2])))
         if seeds is None:
-            seeds = [self._commanded[arm], self._seed_for(arm, T[:3, 3])]
+            seeds = [self._commanded[arm]] + self._seeds_for(arm, T[:3, 3])
         best: IKResult | None = None
         for seed in seeds:
             q, pe, re = ik.solve(T, seed, roll_free=roll_free, look_dist=look)
@@ -397,12 +397,10 @@ class Workcell:
                 best = res
         return best
 
-    def _seed_for(self, arm: str, p_world: np.ndarray) -> np.ndarray:
-        """Home posture turned toward a target position."""
+    def _seeds_for(self, arm: str, p_world: np.ndarray) -> list[np.ndarray]:
+        """IK starting postures turned toward a target position (home first)."""
         pb = geo.invert(self.layout.base_pose(arm)) @ np.append(p_world, 1.0)
-        seed = HOME.copy()
-        seed[0] = np.arctan2(pb[1], pb[0])
-        return seed
+        return seed_postures(float(np.arctan2(pb[1], pb[0])))
 
     def _qpos_with(self, arm: str, q: np.ndarray, others_parked: bool = True) -> np.ndarray:
         qpos = self.data.qpos.copy()
@@ -418,12 +416,21 @@ class Workcell:
         return self._collide.contacts(self._qpos_with(arm, q), self.arms[arm].geoms, allow)
 
     def _choose(self, arms: list[str], T: np.ndarray, roll_free: bool = True) -> IKResult:
-        """Solve for each arm; the one that reaches, else the cheaper move (eq. 8) of those that do."""
+        """Solve for each arm: the one that reaches, else (both reach) the cheaper, i.e. the shorter
+        execution time (its own trajectory plus parking the other arm if that one is out)."""
         results = [self._solve(a, T, roll_free) for a in arms]
         good = [r for r in results if r.ok]
         if good:
-            return min(good, key=lambda r: move_cost(self.camera_pose(r.arm), T))
+            return min(good, key=lambda r: self.move_seconds(r.arm, r.q))
         return min(results, key=lambda r: r.pos_err_m + 0.0025 * r.rot_err_deg)
+
+    def move_seconds(self, arm: str, q: np.ndarray) -> float:
+        """Simulated seconds to bring ``arm`` to ``q``, parking the other arm first if needed."""
+        t = min_jerk_duration(self._commanded[arm], q)
+        for other in ARM_NAMES:
+            if other != arm and not np.allclose(self._commanded[other], PARK):
+                t += min_jerk_duration(self._commanded[other], PARK)
+        return t
 
     # ----------------------------------------------------------------- reachability
     def reachable(self, poses_world: np.ndarray, arm: str = "either", budget_s: float = 0.8) -> np.ndarray:
@@ -456,11 +463,13 @@ class Workcell:
         return out
 
     def reach_map(self) -> tuple[ReachGrid, dict[str, np.ndarray]]:
-        """The reachability map (grid, {arm: bool (R, E, A)}), from the cache or computed (~10 s)."""
+        """The reachability map (grid, {arm: bool (R, E, A)}), from the cache or computed once
+        per layout and object size (~25 s; ~4 s with the coarser grid of ``ACTNERF_FAST=1``)."""
         if self._reach is None:
             center = object_rest_position(self.obj, self.layout)
-            grid = ReachGrid(center, np.round(np.arange(0.20, 0.701, 0.05), 3),
-                             np.arange(-10.0, 90.1, 10.0), np.arange(0.0, 360.0, 15.0))
+            dr, de, da = fast_or((0.05, 10.0, 15.0), (0.1, 20.0, 30.0))  # fast mode: coarser, more IK
+            grid = ReachGrid(center, np.round(np.arange(0.20, 0.701, dr), 3),
+                             np.arange(-10.0, 90.1, de), np.arange(0.0, 360.0, da))
             key = hashlib.sha1(json.dumps([self.layout.key(), REACH_MAP_VERSION, center.round(4).tolist(),
                                            list(np.asarray(self.obj.extents).round(4).tolist()),
                                            grid.radii.tolist(), grid.elevations_deg.tolist(),
@@ -493,8 +502,8 @@ class Workcell:
                         T = poses[i, j, k]
                         if not self._above_table(T[None, :3, 3])[0]:
                             continue
-                        home = self._seed_for(arm, T[:3, 3])
-                        res = self._solve(arm, T, seeds=[home] if warm is None else [warm, home])
+                        starts = self._seeds_for(arm, T[:3, 3])
+                        res = self._solve(arm, T, seeds=starts if warm is None else [warm] + starts)
                         ok[i, j, k] = res.ok
                         warm = res.q if res.ok else None
         finally:
