@@ -12,6 +12,9 @@ the object, so the bottom can only be learned after the robot flips the object.
 Appearance is pose-invariant in MuJoCo by construction: the scene is lit by the headlight's
 ambient term only (:func:`configure_flat_lighting`), and the object's material emits the rest, so
 ``rendered colour = texture * (FLAT_AMBIENT + OBJECT_EMISSION) = texture``.
+
+This module sets ``MUJOCO_GL`` (default ``egl``) before importing mujoco; the imported ``mujoco``
+module is re-exported for modules that must not import it first.
 """
 from __future__ import annotations
 
@@ -425,7 +428,6 @@ def _spam() -> tuple[list[_Part], dict[str, _Tile], list[CollisionPrimitive]]:
 
 def _mug() -> tuple[list[_Part], dict[str, _Tile], list[CollisionPrimitive]]:
     R, Ri, h, tb = 0.039, 0.035, 0.085, 0.006  # outer/inner radius, height, bottom thickness
-    z0 = 0.0
     tiles = {
         "outer": _Tile((0, 0, 4, 1), (230, 230, 235), (200, 30, 60), "waves",
                        (("ACT", 0.12, 0.5, 0.45), ("NeRF", 0.37, 0.5, 0.45), ("MUG", 0.62, 0.5, 0.45),
@@ -437,8 +439,8 @@ def _mug() -> tuple[list[_Part], dict[str, _Tile], list[CollisionPrimitive]]:
         "handle": _Tile((3, 2, 1, 1), (200, 30, 60), (250, 250, 250), "stripes"),
     }
     parts = [
-        _lathe([[0.0, z0], [R, z0]], "bottom", planar_r=R),
-        _lathe([[R, z0], [R, h]], "outer"),
+        _lathe([[0.0, 0.0], [R, 0.0]], "bottom", planar_r=R),
+        _lathe([[R, 0.0], [R, h]], "outer"),
         _lathe([[R, h], [Ri, h]], "rim"),
         _lathe([[Ri, h], [Ri, tb]], "inner"),
         _lathe([[Ri, tb], [0.0, tb]], "inner_bottom", planar_r=Ri),
@@ -448,12 +450,14 @@ def _mug() -> tuple[list[_Part], dict[str, _Tile], list[CollisionPrimitive]]:
     path = np.column_stack([R - 0.001 + a * np.cos(t), np.zeros_like(t), zc + b * np.sin(t)])
     parts.append(_tube(path, rt, "handle"))
     coll = [CollisionPrimitive("cylinder", (R, tb / 2), (0.0, 0.0, tb / 2))]
-    n_wall, wall_h = 12, h - tb
-    half_w = R * math.tan(math.pi / n_wall)  # boxes tangent to the outer circle, closing the ring
+    # The wall: a ring of boxes inscribed in the outer circle (never wider than the body, so a
+    # gripper that fits the visual mug fits the collision mug).
+    n_wall, wall_h = 16, h - tb
+    r_out, half_w = R * math.cos(math.pi / n_wall), R * math.sin(math.pi / n_wall)
     for k in range(n_wall):
         th = 2 * math.pi * k / n_wall
-        rc = (R + Ri) / 2
-        coll.append(CollisionPrimitive("box", ((R - Ri) / 2, half_w, wall_h / 2),
+        rc = (r_out + Ri) / 2
+        coll.append(CollisionPrimitive("box", ((r_out - Ri) / 2, half_w, wall_h / 2),
                                        (rc * math.cos(th), rc * math.sin(th), tb + wall_h / 2),
                                        (math.cos(th / 2), 0.0, 0.0, math.sin(th / 2))))
     for tk in (np.pi / 2 * 0.55, 0.0, -np.pi / 2 * 0.55):  # handle: three boxes along its arc
@@ -549,7 +553,13 @@ def _copy_scaled(obj: ObjectModel, s: float, name: str | None = None) -> ObjectM
 
 
 def _check_size(size: float | None) -> None:
-    if size is not None and not (isinstance(size, (int, float)) and math.isfinite(size) and size > 0):
+    if size is None:
+        return
+    try:
+        ok = math.isfinite(float(size)) and float(size) > 0
+    except (TypeError, ValueError):
+        ok = False
+    if not ok:
         raise ValueError(f"size must be a positive number of metres (largest extent), got {size!r}")
 
 

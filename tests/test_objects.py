@@ -166,3 +166,24 @@ def test_collision_rests_on_its_bottom(name):
     assert data.qpos[2] == pytest.approx(obj.height / 2, abs=0.001)
     assert abs(data.qpos[3]) == pytest.approx(1.0, abs=1e-4)  # no tilt
     np.testing.assert_allclose(data.qvel, 0.0, atol=1e-2)
+
+
+def test_mug_collision_no_wider_than_its_body():
+    """The wall boxes stay inside the 7.8 cm body so the 8 cm Panda opening fits any grasp angle."""
+    mug = load_object("mug")
+    spec = mujoco.MjSpec()
+    add_object_to_spec(spec, mug, free_joint=False)
+    model = spec.compile()
+    data = mujoco.MjData(model)
+    mujoco.mj_forward(model, data)
+    axis_x = -(mug.extents[0] - mug.extents[1]) / 2
+    walls = 0
+    for i in range(model.ngeom):
+        if model.geom_type[i] == mujoco.mjtGeom.mjGEOM_BOX and abs(data.geom_xpos[i, 0] - axis_x) < 0.04:
+            half = model.geom_size[i]
+            corners = np.array([[sx, sy, 0] for sx in (-1, 1) for sy in (-1, 1)]) * half
+            xy = (corners @ data.geom_xmat[i].reshape(3, 3).T + data.geom_xpos[i])[:, :2] - [axis_x, 0]
+            if np.linalg.norm(xy, axis=1).max() < 0.05:  # a wall box, not the handle
+                assert np.linalg.norm(xy, axis=1).max() <= 0.039 + 1e-6
+                walls += 1
+    assert walls >= 12
