@@ -37,6 +37,9 @@ from actnerf_lite.sim.arms import (  # noqa: E402
 
 ARM_NAMES: tuple[str, str] = ("left", "right")
 CAMERA_FOVY_DEG = 45.0
+#: Height on link7 of the point between the finger pads (``end_effector`` is at 0.21, the pads span
+#: about 0.20-0.25).
+GRASP_SITE_Z = 0.226
 #: Actuation noise on the achieved camera pose at capture time (paper: 7 mm, 3 degrees).
 SIGMA_POS_M = 0.007
 SIGMA_ROT_DEG = 3.0
@@ -52,7 +55,7 @@ class Layout:
     table_half_size: tuple[float, float] = (0.75, 0.50)
     base_x: float = 0.45
     #: camera on link7: distance beside the hand's axis and along it (metres)
-    cam_offset_side: float = 0.085
+    cam_offset_side: float = 0.12
     cam_offset_along: float = 0.13
 
     def base_pose(self, arm: str) -> np.ndarray:
@@ -101,6 +104,9 @@ def arm_spec(layout: Layout = Layout()) -> mujoco.MjSpec:
     link7.add_camera(name="wrist_cam", pos=pos, quat=quat, fovy=CAMERA_FOVY_DEG)
     link7.add_site(name="wrist_cam", pos=pos, quat=quat, size=[0.005, 0.005, 0.005],
                    rgba=[1, 0, 0, 0], group=5)
+    # between the finger pads, frame like "end_effector": z = approach, y = closing direction
+    link7.add_site(name="grasp", pos=[0.0, 0.0, GRASP_SITE_Z], euler=[0.0, 0.0, -np.pi / 4],
+                   size=[0.005, 0.005, 0.005], rgba=[0, 1, 0, 0], group=5)
     # the camera's housing, just behind the lens: visual and collision (keeps lenses out of things)
     link7.add_geom(name="wrist_cam_housing", type=mujoco.mjtGeom.mjGEOM_BOX, size=[0.02, 0.012, 0.012],
                    pos=pos - np.array([0.0, 0.0, 0.014]), quat=quat, rgba=[0.15, 0.15, 0.15, 1], mass=0.05)
@@ -111,13 +117,14 @@ def wrist_camera_mount(layout: Layout) -> tuple[np.ndarray, np.ndarray]:
     """Camera position and quaternion (wxyz) in the link7 frame.
 
     The hand's approach axis is link7 +z; the fingers close along (1, 1, 0)/sqrt2. The camera sits
-    beside the hand along (1, -1, 0)/sqrt2 and looks along +z (its -z axis), its image x along the
-    closing direction, image up away from the hand, so the fingers stay out of the field of view.
+    beside the hand along the closing direction, out past the hand's width, and looks along +z
+    (its -z axis), image up pointing away from the hand: the fingers stay out of the field of
+    view, and in a horizontal side grasp the camera stays level with the fingers (not below them,
+    where it would hit the table).
     """
-    close = np.array([1.0, 1.0, 0.0]) / np.sqrt(2.0)
-    side = np.array([1.0, -1.0, 0.0]) / np.sqrt(2.0)
+    side = np.array([1.0, 1.0, 0.0]) / np.sqrt(2.0)
     z_cam = np.array([0.0, 0.0, -1.0])
-    R = np.stack([close, np.cross(z_cam, close), z_cam], axis=1)
+    R = np.stack([np.cross(side, z_cam), side, z_cam], axis=1)
     pos = side * layout.cam_offset_side + np.array([0.0, 0.0, layout.cam_offset_along])
     return pos, geo.quat_wxyz_from_matrix(R)
 
