@@ -1,0 +1,110 @@
+"""Training views in the object's frame.
+
+Each view is (rgb, mask, camera pose in the object frame, intrinsics). The simulator knows the
+camera in the world frame and the robot believes it knows the object's pose ``T_world_obj``;
+:meth:`ViewDataset.add_world` maps one through the other, so a flip only changes the belief
+``T_world_obj`` and the stored views never need re-expressing.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+import torch
+
+from actnerf_lite.cameras import Intrinsics, rays_from_poses
+from actnerf_lite.geometry import check_finite_pose, invert
+
+
+@dataclass
+class View:
+    """One training image: rgb float32 (H, W, 3) in [0, 1], mask bool (H, W), T_obj_cam (4, 4)."""
+
+    rgb: np.ndarray
+    mask: np.ndarray
+    T_obj_cam: np.ndarray
+    intr: Intrinsics
+    segmented: bool = True  # when True, pixels outside the mask are set to black for training
+
+
+@dataclass
+class RayBatchPool:
+    """All training rays flattened: origins/dirs (R, 3), target rgb (R, 3), mask (R,)."""
+
+    origins: torch.Tensor
+    dirs: torch.Tensor
+    rgb: torch.Tensor
+    mask: torch.Tensor
+
+    def __len__(self) -> int:
+        return self.origins.shape[0]
+
+
+@dataclass
+class ViewDataset:
+    """An ordered list of views; append-only during active learning."""
+
+    views: list[View] = field(default_factory=list)
+
+    def __len__(self) -> int:
+        return len(self.views)
+
+    def add(self, rgb: np.ndarray, mask: np.ndarray, T_obj_cam: np.ndarray, intr: Intrinsics,
+            segmented: bool = True) -> None:
+        """Add one view given in the object frame. ``rgb`` may be uint8 or float in [0, 1]."""
+        rgb = np.asarray(rgb)
+        if rgb.dtype == np.uint8:
+            rgb = rgb.astype(np.float32) / 255.0
+        rgb = rgb.astype(np.float32)
+        mask = np.asarray(mask, dtype=bool)
+        if rgb.shape != (intr.height, intr.width, 3) or mask.shape != (intr.height, intr.width):
+            raise ValueError(
+                f"view size mismatch: rgb {rgb.shape}, mask {mask.shape}, intrinsics "
+                f"{intr.height}x{intr.width}")
+        if not np.all(np.isfinite(rgb)):
+            raise ValueError("image contains NaN or inf")
+        T = check_finite_pose(T_obj_cam, "camera pose")
+        self.views.append(View(rgb, mask, T.copy(), intr, segmented))
+
+    def add_world(self, rgb: np.ndarray, mask: np.ndarray, T_world_cam: np.ndarray,
+                  T_world_obj: np.ndarray, intr: Intrinsics, segmented: bool = True) -> None:
+        """Add a view whose camera pose is known in the world frame, through the believed object pose."""
+        T_obj_cam = invert(check_finite_pose(T_world_obj, "object pose")) @ check_finite_pose(T_world_cam)
+        self.add(rgb, mask, T_obj_cam, intr, segmented)
+
+    def extend(self, rgbs: np.ndarray, masks: np.ndarray, poses: np.ndarray, intr: Intrinsics,
+               segmented: bool = True) -> None:
+        """Add a batch of views (B, H, W, 3), (B, H, W), (B, 4, 4)."""
+        for rgb, mask, T in zip(rgbs, masks, poses):
+            self.add(rgb, mask, T, intr, segmented)
+
+    @property
+    def poses(self) -> np.ndarray:
+        """Camera poses in the object frame, (N, 4, 4)."""
+        return np.stack([v.T_obj_cam for v in self.views]) if self.views else np.zeros((0, 4, 4))
+
+    def ray_pool(self, half_size: float, device: torch.device | str = "cpu") -> RayBatchPool:
+        """Every ray of every view that passes through the modelled cube, flattened.
+
+        Segmented views train on the object with a black background; unsegmented views train on
+        the raw image (table, robots and all) with the whole image counted as "object" for the
+        opacity term, which is what makes the background's uncertainty leak into the model.
+        """
+        if not self.views:
+            raise ValueError("the dataset is empty: add at least one view before fitting")
+        from actnerf_lite.rendering import ray_box_intersect
+
+        chunks = []
+        for v in self.views:
+            o, d = rays_from_poses(v.T_obj_cam, v.intr, device)
+            o, d = o.reshape(-1, 3), d.reshape(-1, 3)
+            rgb = torch.as_tensor(v.rgb, device=device).reshape(-1, 3)
+            mask = torch.as_tensor(v.mask, device=device).reshape(-1)
+            if v.segmented:
+                rgb = rgb * mask[:, None]
+            else:
+                mask = torch.ones_like(mask)
+            _, _, hit = ray_box_intersect(o, d, half_size)
+            chunks.append((o[hit], d[hit], rgb[hit], mask[hit]))
+        cat = [torch.cat(parts) for parts in zip(*chunks)]
+        return RayBatchPool(cat[0], cat[1], cat[2], cat[3].float())

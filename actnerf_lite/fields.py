@@ -1,0 +1,167 @@
+"""Radiance fields with a leading ensemble dimension.
+
+The default field is a dense voxel grid (density + RGB per member) read by trilinear
+interpolation, chosen by measurement over a hash grid and a positional-encoding MLP (see the
+benchmark and README): it trains to the same PSNR in a fraction of the time on a CPU and renders
+~50x faster than a pure-torch hash grid, which matters when hundreds of candidate views are scored.
+
+All M members share one table of shape (R^3, 4M), channels last: column ``k`` is member ``k``'s
+density logit and columns ``M + 3k .. M + 3k + 2`` its colour logits. One interpolation call then
+reads every member at once, so the trilinear weights are computed once per point.
+Colours are view-independent: the kit's objects are rendered with pose-invariant (unlit) colour,
+so a view-direction input would only add variance.
+"""
+from __future__ import annotations
+
+import math
+
+import torch
+import torch.nn.functional as F
+
+
+def trilinear(table: torch.Tensor, x: torch.Tensor, resolution: int) -> torch.Tensor:
+    """Trilinear interpolation of a (R^3, C) table at points ``x`` (P, 3) in ``[-1, 1]^3``.
+
+    Corner ``(0, 0, 0)`` sits at -1 and corner ``R - 1`` at +1 (``align_corners=True``). Implemented
+    with ``embedding_bag`` (a weighted sum of 8 rows per point): on a CPU this is ~10x faster than
+    ``grid_sample`` in 3-D with many channels, forward and backward.
+    """
+    R = resolution
+    u = ((x.clamp(-1.0, 1.0) + 1.0) * 0.5 * (R - 1))
+    u0 = u.detach().floor().clamp_(0, R - 2)
+    f = u - u0
+    i0 = u0.long()
+    base = (i0[:, 2] * R + i0[:, 1]) * R + i0[:, 0]
+    offs = torch.tensor([(dz * R + dy) * R + dx for dz in (0, 1) for dy in (0, 1) for dx in (0, 1)],
+                        device=x.device)
+    idx = base[:, None] + offs[None]
+    fz, fy, fx = f[:, 2:3], f[:, 1:2], f[:, 0:1]
+    wz = torch.cat([1 - fz, fz], 1)[:, :, None, None]
+    wy = torch.cat([1 - fy, fy], 1)[:, None, :, None]
+    wx = torch.cat([1 - fx, fx], 1)[:, None, None, :]
+    w = (wz * wy * wx).reshape(-1, 8)
+    return F.embedding_bag(idx, table, per_sample_weights=w, mode="sum")
+
+
+class VoxelEnsembleField(torch.nn.Module):
+    """M voxel-grid radiance fields over the cube ``[-h, h]^3``.
+
+    Args:
+        members: ensemble size M.
+        resolution: voxels per side R.
+        half_size: h, half the side of the modelled cube (metres).
+        seed: base seed; member ``k`` is initialised from its own generator (``seed``, ``k``).
+        init_bound: half-width of the uniform draws of the colour logits (see :meth:`reset`).
+    """
+
+    def __init__(self, members: int = 5, resolution: int = 64, half_size: float = 0.15,
+                 seed: int = 0, init_bound: float = 2.5) -> None:
+        super().__init__()
+        if members < 1:
+            raise ValueError(f"members must be >= 1, got {members}")
+        if resolution < 4:
+            raise ValueError(f"resolution must be >= 4, got {resolution}")
+        if not (half_size > 0 and math.isfinite(half_size)):
+            raise ValueError(f"half_size must be a positive number of metres, got {half_size}")
+        self.members = members
+        self.resolution = resolution
+        self.half_size = float(half_size)
+        self.init_bound = init_bound
+        # density scale: a logit of 0 makes one voxel ~50 % opaque
+        self.sigma_scale = resolution / (2.0 * half_size)
+        self.table = torch.nn.Parameter(torch.empty(resolution**3, 4 * members))
+        # coarse occupancy (cells of 2 voxels): samples in empty cells are skipped entirely
+        self.occ_res = max(resolution // 2, 2)
+        self.register_buffer("occupancy", torch.ones(self.occ_res**3, dtype=torch.bool))
+        self.reset(seed)
+
+    def grid(self) -> torch.Tensor:
+        """The table as a (R, R, R, 4M) grid indexed [z, y, x, channel] (a view, no copy)."""
+        R = self.resolution
+        return self.table.view(R, R, R, 4 * self.members)
+
+    @torch.no_grad()
+    def reset(self, seed: int) -> None:
+        """Distinct random initialisation per member.
+
+        The paper gives each member its own Xavier-uniform draw of the network weights. A voxel
+        grid has no fan-in, so we draw each member's colour logits uniformly in
+        ``[-init_bound, init_bound]`` on a coarse 6^3 lattice (low spatial frequency, so that never
+        observed faces get a smooth but member-specific colour), upsample trilinearly and add a
+        small uniform fine-scale draw. Densities start nearly empty (logit -5 +- 0.5).
+        """
+        M, R = self.members, self.resolution
+        grid = self.grid()
+        for k in range(M):
+            g = torch.Generator().manual_seed(int(seed) * 1009 + k)
+            coarse = (torch.rand(1, 3, 6, 6, 6, generator=g) * 2 - 1) * self.init_bound
+            colour = F.interpolate(coarse, size=(R, R, R), mode="trilinear", align_corners=True)[0]
+            colour += (torch.rand(3, R, R, R, generator=g) * 2 - 1) * 0.25
+            density = -5.0 + (torch.rand(R, R, R, generator=g) * 2 - 1) * 0.5
+            grid[..., k] = density
+            grid[..., M + 3 * k: M + 3 * k + 3] = colour.permute(1, 2, 3, 0)
+
+    def density_grid(self, member: int | None = None) -> torch.Tensor:
+        """Densities (1/m) indexed [z, y, x] of one member, or their mean when ``member`` is None."""
+        sig = self.density_grid_all()
+        return sig.mean(-1) if member is None else sig[..., member]
+
+    @torch.no_grad()
+    def update_occupancy(self, min_alpha: float = 0.01) -> float:
+        """Mark the cells where some member's density makes one voxel at least ``min_alpha`` opaque,
+        dilated by one cell so that surfaces can still move. Returns the occupied share."""
+        R, Ro = self.resolution, self.occ_res
+        thr = -math.log(1.0 - min_alpha) * self.sigma_scale  # sigma giving that alpha over a voxel
+        dens = self.density_grid_all().amax(-1)[None, None]  # (1, 1, R, R, R)
+        cells = F.adaptive_max_pool3d(dens, Ro) > thr
+        cells = F.max_pool3d(cells.float(), 3, stride=1, padding=1) > 0
+        self.occupancy.copy_(cells.view(-1))
+        return float(self.occupancy.float().mean())
+
+    def cell_centres(self) -> torch.Tensor:
+        """Object-frame centres of the occupancy cells, (Ro^3, 3) in the table's [z, y, x] order."""
+        Ro = self.occ_res
+        c = (torch.arange(Ro, dtype=torch.float32) + 0.5) / Ro * 2.0 - 1.0
+        z, y, x = torch.meshgrid(c, c, c, indexing="ij")
+        return torch.stack([x, y, z], -1).view(-1, 3) * self.half_size
+
+    def occupied(self, pts: torch.Tensor) -> torch.Tensor:
+        """Whether each point (P, 3) lies inside the cube and in an occupied cell."""
+        Ro = self.occ_res
+        c = ((pts / self.half_size + 1.0) * 0.5 * Ro).long().clamp_(0, Ro - 1)
+        inside = (pts.abs() <= self.half_size).all(dim=-1)
+        return inside & self.occupancy[(c[:, 2] * Ro + c[:, 1]) * Ro + c[:, 0]]
+
+    def density_grid_all(self) -> torch.Tensor:
+        """Densities (1/m) of all members, (R, R, R, M)."""
+        return F.softplus(self.grid()[..., : self.members].detach()) * self.sigma_scale
+
+    def forward(self, pts: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """Densities (M, P) and colours (M, P, 3) at object-frame points (P, 3)."""
+        M = self.members
+        out = trilinear(self.table, pts / self.half_size, self.resolution)  # (P, 4M)
+        inside = (pts.abs() <= self.half_size).all(dim=-1)
+        sigma = F.softplus(out[:, :M].T) * self.sigma_scale * inside  # empty outside the cube
+        rgb = torch.sigmoid(out[:, M:].view(-1, M, 3).transpose(0, 1))
+        return sigma, rgb
+
+    @torch.no_grad()
+    def add_tv_grad(self, weight_density: float, weight_colour: float) -> None:
+        """Add the gradient of a total-variation penalty straight to the table's gradient.
+
+        Cheaper than building it through autograd: for each axis the gradient of
+        ``w * sum (g[i+1] - g[i])^2`` is ``-2 w (g[i+1] - g[i])`` on the lower voxel and its
+        negative on the upper one.
+        """
+        if self.table.grad is None:
+            self.table.grad = torch.zeros_like(self.table)
+        M = self.members
+        G = self.grid()
+        grad = self.table.grad.view_as(G)
+        w = torch.full((4 * M,), weight_colour, dtype=G.dtype, device=G.device)
+        w[:M] = weight_density
+        for dim in (0, 1, 2):
+            d = torch.diff(G, dim=dim) * (2.0 * w)
+            n = G.shape[dim]
+            grad.narrow(dim, 0, n - 1).sub_(d)
+            grad.narrow(dim, 1, n - 1).add_(d)
