@@ -30,8 +30,8 @@ class FitConfig:
     n_samples: int = 64  # samples per ray inside the cube
     lr: float = 0.1
     mask_weight: float = 0.1  # opacity vs mask (segmented images)
-    tv_density: float = 1e-4  # total variation added straight to the grid gradient
-    tv_colour: float = 1e-5
+    tv_density: float = 1e-6  # total variation added straight to the grid gradient
+    tv_colour: float = 1e-7
     lr_decay_steps: int = 2000  # lr halves every this many steps
     warmup_steps: int = 30  # steps before the occupancy grid follows the learned density
     occupancy_every: int = 16  # refresh the occupancy grid every this many steps
