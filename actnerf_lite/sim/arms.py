@@ -231,6 +231,20 @@ def min_jerk(q0: np.ndarray, q1: np.ndarray, s: np.ndarray) -> np.ndarray:
     return q0 + (q1 - q0) * (10 * s**3 - 15 * s**4 + 6 * s**5)
 
 
+def min_jerk_path(waypoints: np.ndarray, s: np.ndarray) -> tuple[np.ndarray, float]:
+    """Follow a polyline of joint waypoints (K, n) with a min-jerk profile of the arc length
+    (max-abs joint distance) at phases ``s``; returns (configurations (len(s), n), length)."""
+    w = np.asarray(waypoints, float)
+    seg = np.max(np.abs(np.diff(w, axis=0)), axis=1)
+    cum = np.concatenate([[0.0], np.cumsum(seg)])
+    length = float(cum[-1])
+    if length < 1e-12:
+        return np.repeat(w[-1:], len(s), axis=0), 0.0
+    u = min_jerk(np.zeros(1), np.ones(1), s)[:, 0] * length
+    out = np.stack([np.interp(u, cum, w[:, j]) for j in range(w.shape[1])], axis=1)
+    return out, length
+
+
 def min_jerk_duration(q0: np.ndarray, q1: np.ndarray, peak_speed: float = PEAK_SPEED,
                       minimum: float = 0.3) -> float:
     """Duration so that the min-jerk profile's peak joint speed (1.875 x mean) is ``peak_speed``."""

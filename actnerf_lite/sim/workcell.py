@@ -33,7 +33,7 @@ from actnerf_lite.sim.render import SceneRenderer, add_render_camera  # noqa: E4
 from actnerf_lite.sim.arms import (  # noqa: E402
    FINGER_OPEN, PARK, POS_TOL_M, ROT_TOL_DEG, ArmHandles, ArmIK,
                                    CollisionChecker, IKResult, PEAK_SPEED, ReachGrid, _has_ancestor,
-                                   interpolate_map, min_jerk, min_jerk_duration, seed_postures, site_pose)
+                                   interpolate_map, min_jerk_duration, min_jerk_path, seed_postures, site_pose)
 
 ARM_NAMES: tuple[str, str] = ("left", "right")
 CAMERA_FOVY_DEG = 45.0
@@ -280,6 +280,10 @@ class Workcell:
         self.intr = Intrinsics(size, size, CAMERA_FOVY_DEG)
         self._renderer = None
         self._reach: dict | None = None
+        self._flipper = None
+        ext = np.asarray(self.obj.extents, float)
+        #: Yaw of the default placement: the object's narrower horizontal side faces the arms (x).
+        self.placement_yaw_deg = 90.0 if ext[1] < ext[0] else 0.0
         body = self.model.body("object").id
         self.object_body = body
         self.object_geoms = np.array([g for g in range(self.model.ngeom)
@@ -291,9 +295,12 @@ class Workcell:
 
     # ----------------------------------------------------------------- state
     def reset(self, yaw_deg: float = 0.0, offset_xy: tuple[float, float] = (0.0, 0.0)) -> None:
-        """Arms parked with open hands, object upright at the table centre (optionally turned
-        by ``yaw_deg`` and shifted by ``offset_xy``), settled. The believed object pose is set to
-        the placement: it defines the object frame the learner works in."""
+        """Arms parked with open hands, object upright at the table centre, settled.
+
+        The object stands at :attr:`placement_yaw_deg` (its narrower horizontal side toward the
+        arms, so that the side grasp of the flip fits) plus ``yaw_deg``, shifted by ``offset_xy``.
+        The believed object pose is set to the placement: it defines the object frame the learner
+        works in."""
         mujoco.mj_resetData(self.model, self.data)
         self._commanded = {a: PARK.copy() for a in ARM_NAMES}
         self._fingers = {a: FINGER_OPEN for a in ARM_NAMES}
@@ -301,7 +308,8 @@ class Workcell:
             self.data.qpos[h.qpos] = PARK
             self.data.qpos[h.finger_qpos] = FINGER_OPEN
         pos = object_rest_position(self.obj, self.layout) + np.array([*offset_xy, 0.0])
-        quat = geo.quat_wxyz_from_matrix(Rotation.from_euler("z", yaw_deg, degrees=True).as_matrix())
+        yaw = self.placement_yaw_deg + yaw_deg
+        quat = geo.quat_wxyz_from_matrix(Rotation.from_euler("z", yaw, degrees=True).as_matrix())
         self.data.qpos[self._obj_qpos:self._obj_qpos + 7] = np.concatenate([pos, quat])
         self._apply_ctrl()
         mujoco.mj_forward(self.model, self.data)
@@ -409,18 +417,22 @@ class Workcell:
         pb = geo.invert(self.layout.base_pose(arm)) @ np.append(p_world, 1.0)
         return seed_postures(float(np.arctan2(pb[1], pb[0])))
 
-    def _qpos_with(self, arm: str, q: np.ndarray, others_parked: bool = True) -> np.ndarray:
+    def _qpos_with(self, arm: str, q: np.ndarray, T_obj: np.ndarray | None = None) -> np.ndarray:
+        """A configuration for collision checks: ``arm`` at ``q``, the other arm parked, the
+        object at ``T_obj`` (default: its believed pose)."""
         qpos = self.data.qpos.copy()
         qpos[self.arms[arm].qpos] = q
         for other in ARM_NAMES:
             if other != arm:
-                qpos[self.arms[other].qpos] = PARK if others_parked else self._commanded[other]
-        T = self._believed_obj
+                qpos[self.arms[other].qpos] = PARK
+        T = self._believed_obj if T_obj is None else T_obj
         qpos[self._obj_qpos:self._obj_qpos + 7] = np.concatenate([T[:3, 3], geo.quat_wxyz_from_matrix(T[:3, :3])])
         return qpos
 
-    def _collisions(self, arm: str, q: np.ndarray, allow: np.ndarray | None = None) -> list[str]:
-        return self._collide.contacts(self._qpos_with(arm, q), self.arms[arm].geoms, allow)
+    def _collisions(self, arm: str, q: np.ndarray, allow: np.ndarray | None = None,
+                    T_obj: np.ndarray | None = None) -> list[str]:
+        """Penetrating contacts of ``arm`` at ``q`` (pairs within ``allow`` ignored)."""
+        return self._collide.contacts(self._qpos_with(arm, q, T_obj), self.arms[arm].geoms, allow)
 
     def _choose(self, arms: list[str], T: np.ndarray, roll_free: bool = True) -> IKResult:
         """Solve for each arm: the one that reaches, else (both reach) the cheaper, i.e. the shorter
@@ -538,16 +550,19 @@ class Workcell:
 
     def run_joint_trajectory(self, targets: dict[str, np.ndarray], settle_s: float = 0.25,
                              fingers: dict[str, float] | None = None, peak_speed: float = PEAK_SPEED) -> float:
-        """Drive arms to joint targets along one min-jerk trajectory (timed by the largest joint
-        move), optionally moving fingers linearly, then let the servos settle. Returns sim seconds."""
+        """Drive arms through joint waypoints (per arm a (7,) target or a (K, 7) path) with one
+        min-jerk profile along the path (timed so the fastest joint peaks at ``peak_speed``),
+        optionally moving fingers linearly, then let the servos settle. Returns sim seconds."""
         fingers = fingers or {}
-        q0 = {a: self._commanded[a].copy() for a in targets}
+        way = {a: np.vstack([self._commanded[a], np.atleast_2d(np.asarray(q, float))]) for a, q in targets.items()}
         f0 = {a: self._fingers[a] for a in fingers}
-        dur = max([min_jerk_duration(q0[a], targets[a], peak_speed) for a in targets] + [0.3 if fingers else 0.0])
+        length = max([min_jerk_path(w, np.ones(1))[1] for w in way.values()] + [0.0])
+        dur = max(0.3, 1.875 * length / peak_speed) if targets else 0.0
+        dur = max(dur, 0.3 if fingers else 0.0)
         dt = self.model.opt.timestep
         n = int(np.ceil(dur / dt))
-        s = (np.arange(1, n + 1) * dt) / dur
-        paths = {a: min_jerk(q0[a], np.asarray(targets[a], float), s) for a in targets}
+        s = (np.arange(1, n + 1) * dt) / max(dur, 1e-9)
+        paths = {a: min_jerk_path(w, s)[0] for a, w in way.items()}
         for i in range(n):
             for a, path in paths.items():
                 self._commanded[a] = path[i]
@@ -584,6 +599,20 @@ class Workcell:
         frame = self.renderer.render(self.data, T_true, self.intr.fovy_deg)
         mask = np.isin(frame.seg, self.object_geoms)
         return Capture(frame.rgb, frame.depth, frame.seg, mask, self.camera_pose(arm), self.intr, arm)
+
+    # ----------------------------------------------------------------- Flip
+    def flip(self, grasp=None):
+        """Grasp the object (``flip.Grasp`` in the object frame; None = the default mid-height
+        lateral grasp), lift, turn it over about a horizontal axis, put it back, release, retreat.
+        Returns a ``flip.FlipResult``. The believed object pose is left as it was: pose recovery
+        updates it (``FlipResult.T_world_obj_intended`` is its nominal start)."""
+        from actnerf_lite.sim.flip import FlipPlanner  # flip imports this module's helpers
+
+        if self._flipper is None:
+            self._flipper = FlipPlanner(self)
+        result = self._flipper.flip(grasp)
+        self.active_arm = None
+        return result
 
     def close(self) -> None:
         """Release the renderer's OpenGL context."""
