@@ -351,3 +351,33 @@ def evaluate_flip(truth: Truth, T_intended: np.ndarray, table_z: float,
     if pos > tol_pos_m:
         return False, f"dropped or pushed: {pos * 100:.1f} cm from the intended place", rot, pos
     return True, "ok", rot, pos
+
+
+def flip_trials(object_name: str, trials: int = 10, seed: int = 0, max_yaw_deg: float = 15.0,
+                max_offset_m: float = 0.01, workcell=None) -> dict:
+    """Flip the object from ``trials`` random placements (yaw within +-``max_yaw_deg``, position
+    offsets within +-``max_offset_m`` per axis): success rate, per-trial errors and timings."""
+    from actnerf_lite.sim.workcell import Workcell
+
+    wc = workcell if workcell is not None else Workcell(object_name, seed=seed)
+    rng = np.random.default_rng(seed)
+    rows = []
+    for i in range(trials):
+        yaw = float(rng.uniform(-max_yaw_deg, max_yaw_deg))
+        off = rng.uniform(-max_offset_m, max_offset_m, size=2)
+        wc.reset(yaw_deg=yaw, offset_xy=tuple(off))
+        r = wc.flip()
+        rows.append({"trial": i, "yaw_deg": round(yaw, 2), "offset_mm": np.round(off * 1000, 1).tolist(),
+                     "success": bool(r.success), "reason": r.reason, "arm": r.arm,
+                     "rot_err_deg": float(r.rot_err_deg), "pos_err_m": float(r.pos_err_m),
+                     "seconds_wall": float(r.seconds_wall), "seconds_sim": float(r.seconds_sim)})
+    ok = [r for r in rows if r["success"]]
+    return {
+        "object": wc.object_name, "trials": trials, "seed": seed,
+        "success_rate": len(ok) / max(1, trials),
+        "seconds_wall_per_flip": float(np.mean([r["seconds_wall"] for r in rows])) if rows else float("nan"),
+        "seconds_sim_per_flip": float(np.mean([r["seconds_sim"] for r in rows])) if rows else float("nan"),
+        "rot_err_deg_median": float(np.median([r["rot_err_deg"] for r in ok])) if ok else float("nan"),
+        "pos_err_m_median": float(np.median([r["pos_err_m"] for r in ok])) if ok else float("nan"),
+        "per_trial": rows,
+    }

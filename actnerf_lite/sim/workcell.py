@@ -307,16 +307,19 @@ class Workcell:
         for a, h in self.arms.items():
             self.data.qpos[h.qpos] = PARK
             self.data.qpos[h.finger_qpos] = FINGER_OPEN
-        pos = object_rest_position(self.obj, self.layout) + np.array([*offset_xy, 0.0])
-        yaw = self.placement_yaw_deg + yaw_deg
-        quat = geo.quat_wxyz_from_matrix(Rotation.from_euler("z", yaw, degrees=True).as_matrix())
-        self.data.qpos[self._obj_qpos:self._obj_qpos + 7] = np.concatenate([pos, quat])
+        T = self.placement_pose(yaw_deg, offset_xy)
+        self.data.qpos[self._obj_qpos:self._obj_qpos + 7] = np.concatenate([T[:3, 3], geo.quat_wxyz_from_matrix(T[:3, :3])])
         self._apply_ctrl()
         mujoco.mj_forward(self.model, self.data)
         self.step(0.3)
         self.active_arm: str | None = None
         self._believed_obj = self._true_object_pose()
         self._last_true_cam: dict[str, np.ndarray] = {}
+
+    def placement_pose(self, yaw_deg: float = 0.0, offset_xy: tuple[float, float] = (0.0, 0.0)) -> np.ndarray:
+        """``T_world_obj`` of the object standing upright at the table centre (before settling)."""
+        R = Rotation.from_euler("z", self.placement_yaw_deg + yaw_deg, degrees=True).as_matrix()
+        return geo.make_pose(R, object_rest_position(self.obj, self.layout) + np.array([*offset_xy, 0.0]))
 
     @property
     def believed_object_pose(self) -> np.ndarray:
@@ -490,6 +493,7 @@ class Workcell:
             grid = ReachGrid(center, np.round(np.arange(0.20, 0.701, dr), 3),
                              np.arange(-10.0, 90.1, de), np.arange(0.0, 360.0, da))
             key = hashlib.sha1(json.dumps([self.layout.key(), REACH_MAP_VERSION, center.round(4).tolist(),
+                                           self.placement_yaw_deg,
                                            list(np.asarray(self.obj.extents).round(4).tolist()),
                                            grid.radii.tolist(), grid.elevations_deg.tolist(),
                                            grid.azimuths_deg.tolist()]).encode()).hexdigest()[:16]
@@ -510,7 +514,7 @@ class Workcell:
         """Sweep the grid (azimuth innermost, warm-starting from the previous solution), with the
         object upright at the grid centre and the other arm parked."""
         saved = self._believed_obj
-        self._believed_obj = geo.make_pose(np.eye(3), grid.center)
+        self._believed_obj = self.placement_pose()
         poses = grid.poses()
         ok = np.zeros(poses.shape[:3], bool)
         try:
@@ -619,3 +623,25 @@ class Workcell:
         if self._renderer is not None:
             self._renderer.close()
             self._renderer = None
+
+
+def view_shell(center: np.ndarray, radius: float, n: int = 300, min_elev_deg: float = 10.0,
+               max_elev_deg: float = 90.0) -> np.ndarray:
+    """``n`` camera poses spread evenly over the upper view shell (elevation band) around
+    ``center``, each looking at it: the set the reachable share is reported on."""
+    eyes = geo.hemisphere_fibonacci(n, radius, min_elev_deg, max_elev_deg) + np.asarray(center, float)
+    return geo.look_at(eyes, center)
+
+
+def reachable_share(wc: Workcell, radius: float, n: int = 300, exact: bool = True) -> dict[str, float]:
+    """Share of the view shell at ``radius`` around the believed object centre reachable by each
+    arm and by either: ``exact`` solves IK (+ collision check) for every pose, else the fast
+    :meth:`Workcell.reachable` query (map + IK on demand)."""
+    poses = view_shell(wc.believed_object_pose[:3, 3], radius, n)
+    if exact:
+        per_arm = {a: np.array([wc.solve_ik(a, T).ok for T in poses]) for a in ARM_NAMES}
+    else:
+        per_arm = {a: wc.reachable(poses, a) for a in ARM_NAMES}
+    out = {a: float(v.mean()) for a, v in per_arm.items()}
+    out["either"] = float(np.mean(per_arm["left"] | per_arm["right"]))
+    return out
