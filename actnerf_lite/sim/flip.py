@@ -29,6 +29,8 @@ from actnerf_lite.sim.truth import Truth
 
 #: The Panda's fingers open 4 cm each.
 MAX_OPENING_M = 0.08
+#: Widths up to this leave the open fingers clear of a curved side while they slide on.
+FREE_WIDTH_M = 0.065
 LIFT_M = 0.14
 #: How deep the pad centre sits inside the object's near face in the default grasp.
 PAD_DEPTH_M = 0.025
@@ -66,18 +68,40 @@ class Grasp:
 
 
 def default_grasp(obj) -> Grasp:
-    """Mid-height lateral grasp across the object's narrower horizontal side, the pads 2.5 cm in
-    from the face at one end of the longer side: the end where the mesh's centroid lies (the
-    mug's body, not its handle). Raised on short objects so that the hand clears the table."""
+    """Lateral grasp across the object's narrower horizontal side, at mid-height (raised on short
+    objects so that the hand clears the table), the pads near the face at the end of the longer
+    side where the mesh's centroid lies (the mug's body, not its handle): as deep as possible
+    (up to 2.5 cm) where the object is at most ``FREE_WIDTH_M`` wide (curved sides: the open
+    fingers then slide on without pushing it), else 2.5 cm deep."""
     ext = np.asarray(obj.extents, float)
     close_i, along_i = (0, 1) if ext[0] <= ext[1] else (1, 0)
+    z = max(0.0, MIN_GRASP_HEIGHT_M - ext[2] / 2)
+    sign = -1.0 if float(np.asarray(obj.mesh.centroid)[along_i]) < -0.002 else 1.0
+    half = ext[along_i] / 2
+    options = [(sign * max(0.0, half - d), _width_at(obj.mesh, along_i, close_i, sign * max(0.0, half - d), z))
+               for d in np.arange(PAD_DEPTH_M, 0.0099, -0.0025)]
+    best = next((o for o in options if o[1] <= FREE_WIDTH_M), options[0])
     center = np.zeros(3)
-    lean = float(np.asarray(obj.mesh.centroid)[along_i]) if hasattr(obj, "mesh") else 0.0
-    center[along_i] = max(0.0, ext[along_i] / 2 - PAD_DEPTH_M) * (-1.0 if lean < -0.002 else 1.0)
-    center[2] = max(0.0, MIN_GRASP_HEIGHT_M - ext[2] / 2)
+    center[along_i], center[2] = best[0], z
     axis = np.zeros(3)
     axis[close_i] = 1.0
-    return Grasp(center, axis, float(ext[close_i]))
+    return Grasp(center, axis, best[1])
+
+
+def _width_at(mesh, along_i: int, close_i: int, coord: float, z: float) -> float:
+    """Width of a mesh along axis ``close_i`` on the line (axis ``along_i`` = coord, height z):
+    from the cross-section of the mesh by the plane ``along_i = coord``."""
+    normal = np.zeros(3)
+    normal[along_i] = 1.0
+    section = mesh.section(plane_origin=normal * coord, plane_normal=normal)
+    hits = []
+    for curve in ([] if section is None else section.discrete):
+        p, q = curve[:-1], curve[1:]
+        cross = (p[:, 2] - z) * (q[:, 2] - z) <= 0
+        dz = np.where(np.abs(q[:, 2] - p[:, 2]) < 1e-12, 1e-12, q[:, 2] - p[:, 2])
+        t = np.clip((z - p[:, 2]) / dz, 0.0, 1.0)
+        hits.extend((p[:, close_i] + t * (q[:, close_i] - p[:, close_i]))[cross])
+    return float(np.ptp(hits)) if len(hits) >= 2 else float(mesh.extents[close_i])
 
 
 @dataclass
