@@ -1,0 +1,107 @@
+"""``python -m actnerf_lite fit``: train an ensemble on views of one object and report its quality."""
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import time
+from pathlib import Path
+
+import numpy as np
+
+from actnerf_lite.config import fast_or
+
+HELP = "Fit a NeRF ensemble on upper-hemisphere views of an object; report PSNR, F-score and uncertainty."
+
+#: Validation views within this angle of a training view count as "near", beyond FAR_DEG as "far".
+NEAR_DEG = 15.0
+FAR_DEG = 40.0
+
+
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--object", default="cheezit", help="a benchmark object name or a path to a textured .obj")
+    p.add_argument("--size", type=float, default=None, help="rescale so the largest extent is this many metres")
+    p.add_argument("--views", type=int, default=None, help="training views (default 30, fast 12)")
+    p.add_argument("--train-views", default="hemisphere", choices=["top", "hemisphere", "sphere"],
+                   help="where the training cameras are")
+    p.add_argument("--res", type=int, default=None, help="image size in pixels (default 64, fast 32)")
+    p.add_argument("--members", type=int, default=5, help="ensemble size M")
+    p.add_argument("--seconds", type=float, default=None, help="training wall-clock budget (default 45, fast 8)")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--out", default=None, help="folder for the model, metrics and pictures (default runs/fit_<object>_s<seed>)")
+    p.add_argument("--json", action="store_true", help="print the results as one JSON object on the last line")
+
+
+def run(args: argparse.Namespace) -> dict:
+    from actnerf_lite.metrics import density_mesh, evaluate_psnr, fscore
+    from actnerf_lite.training import fit_object, nearest_view_angle_deg
+
+    if args.members < 1:
+        raise ValueError("--members must be at least 1")
+    if args.seconds is not None and not args.seconds > 0:
+        raise ValueError("--seconds must be positive")
+    seconds = args.seconds if args.seconds is not None else fast_or(45.0, 8.0)
+    t0 = time.perf_counter()
+    fit = fit_object(args.object, kind=args.train_views, n_views=args.views, res=args.res,
+                     members=args.members, seconds=seconds, seed=args.seed, size=args.size,
+                     progress=not args.json)
+    t_fit = fit.report.seconds
+    t1 = time.perf_counter()
+    quality = evaluate_psnr(fit.ensemble, fit.validation)
+    t_render = time.perf_counter() - t1
+    f = fscore(density_mesh(fit.ensemble), fit.obj.mesh)
+    var = fit.ensemble.render(fit.validation.poses, fit.intr).rgb_variance.cpu().numpy()
+    per_view = var.reshape(len(var), -1).mean(1)
+    angle = nearest_view_angle_deg(fit.validation.poses, fit.train.poses)
+    near, far = per_view[angle <= NEAR_DEG], per_view[angle >= FAR_DEG]
+    result = {
+        "object": fit.obj.name,
+        "views": len(fit.dataset),
+        "res": fit.intr.width,
+        "members": args.members,
+        "steps": fit.report.steps,
+        **quality,
+        "fscore": f["fscore"],
+        "precision": f["precision"],
+        "recall": f["recall"],
+        "variance_near": float(near.mean()) if len(near) else float("nan"),
+        "variance_far": float(far.mean()) if len(far) else float("nan"),
+        "variance_far_over_near": float(far.mean() / near.mean()) if len(near) and len(far) else float("nan"),
+        "n_near": int(len(near)),
+        "n_far": int(len(far)),
+        "seconds_fit": t_fit,
+        "seconds_render_validation": t_render,
+        "seconds_total": time.perf_counter() - t0,
+        "load_average": os.getloadavg()[0],
+    }
+    out = Path(args.out or f"runs/fit_{fit.obj.name}_s{args.seed}")
+    out.mkdir(parents=True, exist_ok=True)
+    fit.ensemble.save(out / "ensemble.pt")
+    (out / "metrics.json").write_text(json.dumps(result, indent=2))
+    _save_picture(fit, var, out / "validation.png")
+    result["out"] = str(out)
+    return result
+
+
+def _save_picture(fit, var: np.ndarray, path: Path) -> None:
+    """Ground truth, ensemble mean and variance for 8 validation views, top to bottom."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    idx = np.linspace(0, len(fit.validation) - 1, 8).astype(int)
+    mean = fit.ensemble.render(fit.validation.poses[idx], fit.intr).mean_rgb.cpu().numpy()
+    fig, ax = plt.subplots(3, 8, figsize=(12, 4.8))
+    for j, i in enumerate(idx):
+        ax[0, j].imshow(fit.validation.rgb[i])
+        ax[1, j].imshow(np.clip(mean[j], 0, 1))
+        ax[2, j].imshow(var[i], cmap="inferno", vmin=0, vmax=max(var.max(), 1e-6))
+        ax[0, j].set_title(f"elev {np.degrees(np.arcsin(fit.validation.poses[i, 2, 3] / np.linalg.norm(fit.validation.poses[i, :3, 3]))):.0f}°", fontsize=8)
+    for a in ax.ravel():
+        a.axis("off")
+    for r, name in enumerate(["truth", "ensemble mean", "RGB variance"]):
+        ax[r, 0].text(-0.1, 0.5, name, transform=ax[r, 0].transAxes, ha="right", va="center", fontsize=9)
+    fig.tight_layout()
+    fig.savefig(path, dpi=100)
+    plt.close(fig)

@@ -1,0 +1,164 @@
+"""Volume rendering against closed forms, and the voxel field's building blocks."""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+import torch
+import torch.nn.functional as F
+
+from actnerf_lite.cameras import Intrinsics, rays_from_poses, zdepth_to_ray_depth, ray_depth_to_zdepth
+from actnerf_lite.fields import VoxelEnsembleField, trilinear
+from actnerf_lite.geometry import look_at
+from actnerf_lite.rendering import composite, ray_box_intersect, render_rays
+
+H = 0.1  # half side of the modelled cube
+
+
+def constant_field(sigma: float, colour=(0.2, 0.5, 0.9), members: int = 1):
+    c = torch.tensor(colour)
+
+    def field(pts):
+        P = pts.shape[0]
+        return torch.full((members, P), sigma), c.expand(members, P, 3).clone()
+
+    return field
+
+
+def ray_along_x(n: int = 1, start: float = -0.5):
+    o = torch.tensor([[start, 0.0, 0.0]]).repeat(n, 1)
+    d = torch.tensor([[1.0, 0.0, 0.0]]).repeat(n, 1)
+    return o, d
+
+
+@pytest.mark.parametrize("sigma", [1.0, 10.0, 40.0])
+def test_constant_density_slab_matches_closed_form(sigma):
+    o, d = ray_along_x()
+    out = render_rays(constant_field(sigma), o, d, H, n_samples=512)
+    L = 2 * H
+    t0 = 0.5 - H
+    opacity = 1 - math.exp(-sigma * L)
+    # E[t] for an exponential termination inside [t0, t0 + L]
+    depth = t0 * opacity + (1 / sigma) - math.exp(-sigma * L) * (L + 1 / sigma)
+    assert out.opacity.item() == pytest.approx(opacity, rel=1e-4)  # float32 sums
+    assert torch.allclose(out.rgb[0, 0], torch.tensor([0.2, 0.5, 0.9]) * opacity, atol=1e-4)
+    assert out.depth.item() == pytest.approx(depth, rel=1e-4)
+    assert out.weights.sum().item() == pytest.approx(opacity, rel=1e-4)
+
+
+def test_empty_space_renders_black_with_zero_opacity():
+    o, d = ray_along_x(4)
+    out = render_rays(constant_field(0.0), o, d, H, n_samples=64)
+    assert torch.all(out.opacity == 0) and torch.all(out.rgb == 0) and torch.all(out.depth == 0)
+
+
+def test_opaque_wall_at_known_depth():
+    wall_x = 0.03
+
+    def field(pts):
+        sigma = torch.where(pts[:, 0] >= wall_x, 1e4, 0.0)[None]
+        return sigma, torch.tensor([1.0, 0.0, 0.0]).expand(1, pts.shape[0], 3)
+
+    o, d = ray_along_x()
+    n = 400
+    out = render_rays(field, o, d, H, n_samples=n)
+    bin_width = 2 * H / n
+    assert out.opacity.item() == pytest.approx(1.0, abs=1e-6)
+    assert out.depth.item() == pytest.approx(0.5 + wall_x, abs=bin_width)
+    assert torch.allclose(out.rgb[0, 0], torch.tensor([1.0, 0.0, 0.0]), atol=1e-5)
+
+
+def test_rays_missing_the_cube_get_nothing():
+    o = torch.tensor([[-0.5, 0.5, 0.0]])
+    d = torch.tensor([[1.0, 0.0, 0.0]])
+    _, _, hit = ray_box_intersect(o, d, H)
+    assert not hit.item()
+    out = render_rays(constant_field(50.0), o, d, H, n_samples=32)
+    assert out.opacity.item() == 0.0
+
+
+def test_composite_weights_are_eq2():
+    sigma = torch.tensor([[[1.0, 2.0, 3.0]]])
+    delta = torch.tensor([[0.1, 0.2, 0.3]])
+    t = torch.tensor([[0.05, 0.2, 0.45]])
+    rgb = torch.ones(1, 1, 3, 3)
+    w = composite(sigma, rgb, t, delta).weights[0, 0]
+    expected = []
+    acc = 0.0
+    for s, dl in zip([1.0, 2.0, 3.0], [0.1, 0.2, 0.3]):
+        expected.append(math.exp(-acc) * (1 - math.exp(-s * dl)))
+        acc += s * dl
+    assert torch.allclose(w, torch.tensor(expected), atol=1e-6)
+
+
+def test_camera_rays_point_at_the_target_and_depth_conversion_roundtrips():
+    intr = Intrinsics(9, 9, 60.0)
+    T = look_at(np.array([0.0, -0.4, 0.2]), np.zeros(3))
+    o, d = rays_from_poses(T, intr)
+    centre = d[0, 4, 4].numpy()
+    to_target = -T[:3, 3] / np.linalg.norm(T[:3, 3])
+    assert np.allclose(centre, to_target, atol=1e-6)
+    assert torch.allclose(d.norm(dim=-1), torch.ones(1, 9, 9))
+    z = np.random.default_rng(0).uniform(0.2, 1.0, (9, 9))
+    assert np.allclose(ray_depth_to_zdepth(zdepth_to_ray_depth(z, intr), intr), z)
+    # the top row of the image looks up (camera +y is up)
+    assert d[0, 0, 4, 2] > d[0, 8, 4, 2]
+
+
+def test_trilinear_matches_grid_sample():
+    torch.manual_seed(0)
+    f = VoxelEnsembleField(2, 8, 1.0)
+    pts = torch.rand(200, 3) * 1.8 - 0.9
+    grid = f.grid().permute(3, 0, 1, 2)[None]
+    ref = F.grid_sample(grid, pts.view(1, 1, 1, -1, 3), align_corners=True).view(8, -1).T
+    assert torch.allclose(trilinear(f.table, pts, 8), ref, atol=1e-5)
+
+
+def test_tv_gradient_matches_autograd():
+    f = VoxelEnsembleField(2, 6, 1.0, seed=3)
+    f.table.grad = None
+    f.add_tv_grad(0.3, 0.7)
+    mine = f.table.grad.clone()
+    G = f.grid()
+    w = torch.tensor([0.3, 0.3] + [0.7] * 6)
+    tv = sum(((torch.diff(G, dim=k) ** 2) * w).sum() for k in range(3))
+    (ref,) = torch.autograd.grad(tv, f.table)
+    assert torch.allclose(mine, ref, atol=1e-4)
+
+
+def test_members_start_distinct_and_reproducible():
+    a = VoxelEnsembleField(5, 16, H, seed=0)
+    b = VoxelEnsembleField(5, 16, H, seed=0)
+    c = VoxelEnsembleField(5, 16, H, seed=1)
+    assert torch.equal(a.table, b.table)
+    assert not torch.equal(a.table, c.table)
+    pts = torch.rand(500, 3) * 2 * H - H
+    _, rgb = a(pts)
+    for i in range(5):
+        for j in range(i + 1, 5):
+            assert (rgb[i] - rgb[j]).abs().mean() > 0.05, (i, j)
+
+
+def test_field_rejects_bad_sizes():
+    with pytest.raises(ValueError, match="half_size"):
+        VoxelEnsembleField(2, 8, -1.0)
+    with pytest.raises(ValueError, match="members"):
+        VoxelEnsembleField(0, 8, 1.0)
+
+
+def test_occupancy_skipping_does_not_change_the_image():
+    f = VoxelEnsembleField(3, 16, H, seed=2)
+    with torch.no_grad():
+        g = f.grid()
+        g[..., :3] = -20.0
+        g[4:10, 4:10, 4:10, :3] = 3.0  # a dense block
+    intr = Intrinsics(12, 12, 50.0)
+    o, d = rays_from_poses(look_at(np.array([0.2, 0.25, 0.3])), intr)
+    o, d = o.reshape(-1, 3), d.reshape(-1, 3)
+    full = render_rays(lambda p: f(p), o, d, H, 48)
+    f.update_occupancy()
+    assert f.occupancy.float().mean() < 0.5
+    skipped = render_rays(f, o, d, H, 48)
+    assert torch.allclose(full.rgb, skipped.rgb, atol=2e-3)
+    assert torch.allclose(full.opacity, skipped.opacity, atol=2e-3)
