@@ -44,7 +44,9 @@ GRASP_SITE_Z = 0.226
 SIGMA_POS_M = 0.007
 SIGMA_ROT_DEG = 3.0
 #: Bump when anything that changes reachability results changes (IK, collision rules).
-REACH_MAP_VERSION = 2
+REACH_MAP_VERSION = 3
+#: While building the map, a pose whose first two IK starts end this far off is out of reach.
+MAP_GIVE_UP_M = 0.04
 
 
 @dataclass(frozen=True)
@@ -388,7 +390,9 @@ class Workcell:
         return self._solve(arm, T, roll_free)
 
     def _solve(self, arm: str, T: np.ndarray, roll_free: bool = True,
-               seeds: list[np.ndarray] | None = None) -> IKResult:
+               seeds: list[np.ndarray] | None = None, give_up_m: float = np.inf) -> IKResult:
+        """IK from each seed in turn until one is ok; after two seeds, stop early when the best
+        residual is still above ``give_up_m`` (clearly out of reach)."""
         c = self._believed_obj[:3, 3]
         inside = np.abs(geo.invert(self._believed_obj)[:3] @ np.append(T[:3, 3], 1.0))
         if np.all(inside <= np.asarray(self.obj.extents) / 2 + 0.01):
@@ -399,7 +403,9 @@ class Workcell:
         if seeds is None:
             seeds = [self._commanded[arm]] + self._seeds_for(arm, T[:3, 3])
         best: IKResult | None = None
-        for seed in seeds:
+        for n_tried, seed in enumerate(seeds):
+            if n_tried >= 2 and best is not None and best.pos_err_m > give_up_m:
+                break
             q, pe, re = ik.solve(T, seed, roll_free=roll_free, look_dist=look)
             if pe > POS_TOL_M or re > ROT_TOL_DEG:
                 res = IKResult(False, q, pe, re, f"out of reach: best IK residual {pe * 1000:.1f} mm / "
@@ -526,7 +532,8 @@ class Workcell:
                         if not self._above_table(T[None, :3, 3])[0]:
                             continue
                         starts = self._seeds_for(arm, T[:3, 3])
-                        res = self._solve(arm, T, seeds=starts if warm is None else [warm] + starts)
+                        res = self._solve(arm, T, seeds=starts if warm is None else [warm] + starts,
+                                          give_up_m=MAP_GIVE_UP_M)
                         ok[i, j, k] = res.ok
                         warm = res.q if res.ok else None
         finally:
