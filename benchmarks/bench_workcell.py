@@ -104,8 +104,8 @@ def main() -> None:
               f"{ik['left']:.3f}/{ik['right']:.3f}/{ik['either']:.3f}" + ("  either >= 0.85" if r == "0.4" else ""))
     for name, res in out["flip"].items():
         target = ">= 0.9" if name in ("cheezit", "rubiks", "spam") else "report"
-        print(f"{'flip %s success / s wall per flip' % name:<44}{res['success_rate']:>6.2f} /{res['seconds_wall_per_flip']:>5.2f}"
-              f"  {target}, <= 5 s")
+        print(f"{'flip %s success / s wall per flip' % name:<44}{res['success_rate']:>6.2f} /"
+              f"{res['seconds_wall_per_flip']:>5.2f}  {target}, <= 5 s")
     print(f"wrote {args.out}")
 
 

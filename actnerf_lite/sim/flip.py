@@ -5,8 +5,10 @@ The grasp is the lateral, horizontal-hand grasp that works for these bases (see
 axis horizontal, slides in so the finger pads straddle the object, closes, lifts 14 cm, rolls
 180 degrees about its own approach axis (a horizontal axis through the grasp point), lowers the
 object onto its former top face, opens and backs out. The plan is a chain of 6-D grasp-site
-targets solved by sequential mink IK from the previous solution; every arm, approach side, wrist
-roll and roll direction is tried, and the collision-free plan with the lowest IK residual wins.
+targets solved by sequential mink IK from the previous solution; arms, approach sides, wrist
+rolls, several IK solutions of the grasp pose (most wrist-roll room first) and both roll
+directions are tried in turn, and the first plan that is collision-free along its whole joint
+path (checked with the object where it would be) is executed.
 
 Planning uses only what the robot knows (the believed object pose and the grasp). The outcome
 (``FlipResult.success`` and the errors against the intended pose) is measured on the true state:
@@ -272,7 +274,7 @@ class FlipPlanner:
         approach_q = qb[::-1]
         segments = [
             Segment("approach", np.vstack(self._connect(arm, wc._commanded[arm], approach_q[0], T_wo)
-                                          + [approach_q, q_grasp[None]]), fingers=MAX_OPENING_M / 2),
+                                          + [approach_q, q_grasp[None]])),
             Segment("close", q_grasp[None], CARRY_SPEED, fingers=0.0),
             Segment("lift", qf[:i_roll], CARRY_SPEED, carry=True),
             Segment("roll", qf[i_roll:i_place], CARRY_SPEED, carry=True),
@@ -340,6 +342,8 @@ class FlipPlanner:
         for other in wc.arms:
             if other != arm and not np.allclose(wc._commanded[other], PARK):
                 wc.run_joint_trajectory({other: PARK})
+        if wc._fingers[arm] < MAX_OPENING_M / 2:
+            wc.run_joint_trajectory({}, fingers={arm: MAX_OPENING_M / 2}, settle_s=0.2)
         z0 = truth.object_pose()[2, 3]
         reason = ""
         for seg in plan.segments:

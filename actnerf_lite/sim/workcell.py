@@ -219,10 +219,9 @@ def apply_pose_noise(T_world_cam: np.ndarray, noise: np.ndarray) -> np.ndarray:
     return T
 
 
-def move_cost(T_from: np.ndarray, T_to: np.ndarray) -> float:
-    """Move cost of eq. (8) as the authors' code computes it: 0.5 (q_dist + 7 t_dist) / 8."""
-    qd = geo.quat_distance(geo.quat_wxyz_from_matrix(T_from[:3, :3]), geo.quat_wxyz_from_matrix(T_to[:3, :3]))
-    return float(0.5 * (qd + 7.0 * np.linalg.norm(T_from[:3, 3] - T_to[:3, 3])) / 8.0)
+def free_joint_qpos(T: np.ndarray) -> np.ndarray:
+    """The 7 qpos values (position, wxyz quaternion) of a free joint at pose ``T``."""
+    return np.concatenate([T[:3, 3], geo.quat_wxyz_from_matrix(T[:3, :3])])
 
 
 # --------------------------------------------------------------------------- results
@@ -310,7 +309,7 @@ class Workcell:
             self.data.qpos[h.qpos] = PARK
             self.data.qpos[h.finger_qpos] = FINGER_OPEN
         T = self.placement_pose(yaw_deg, offset_xy)
-        self.data.qpos[self._obj_qpos:self._obj_qpos + 7] = np.concatenate([T[:3, 3], geo.quat_wxyz_from_matrix(T[:3, :3])])
+        self.data.qpos[self._obj_qpos:self._obj_qpos + 7] = free_joint_qpos(T)
         self._apply_ctrl()
         mujoco.mj_forward(self.model, self.data)
         self.step(0.3)
@@ -435,7 +434,7 @@ class Workcell:
             if other != arm:
                 qpos[self.arms[other].qpos] = PARK
         T = self._believed_obj if T_obj is None else T_obj
-        qpos[self._obj_qpos:self._obj_qpos + 7] = np.concatenate([T[:3, 3], geo.quat_wxyz_from_matrix(T[:3, :3])])
+        qpos[self._obj_qpos:self._obj_qpos + 7] = free_joint_qpos(T)
         return qpos
 
     def _collisions(self, arm: str, q: np.ndarray, allow: np.ndarray | None = None,
