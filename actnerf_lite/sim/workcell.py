@@ -549,6 +549,8 @@ class Workcell:
         res = self._choose(self._arm_list(arm), T, roll_free)
         if not res.ok:
             return MoveResult(False, res.arm, res.reason, None, res, 0.0, time.perf_counter() - t0)
+        if roll_free:
+            res = self._prefer_requested_roll(res, T)
         sim0 = self.data.time
         for other in ARM_NAMES:
             if other != res.arm and not np.allclose(self._commanded[other], PARK):
@@ -557,6 +559,25 @@ class Workcell:
         self.active_arm = res.arm
         return MoveResult(True, res.arm, "ok", self.camera_pose(res.arm), res, self.data.time - sim0,
                           time.perf_counter() - t0)
+
+    def _prefer_requested_roll(self, res: IKResult, T: np.ndarray) -> IKResult:
+        """Try to also match the requested roll about the optical axis (upright images): a 6-D
+        solve started from the roll-free solution with the wrist turned by the roll error. Keeps
+        the roll-free solution when that fails or collides."""
+        R_err = res.T_world_cam[:3, :3].T @ T[:3, :3]
+        roll = float(np.arctan2(R_err[1, 0], R_err[0, 0]))
+        if abs(roll) < np.radians(ROT_TOL_DEG):
+            return res
+        seeds = []
+        for sign in (-1.0, 1.0):
+            q = res.q.copy()
+            q[6] += sign * roll
+            seeds.append(q)
+        full = self._solve(res.arm, T, roll_free=False, seeds=seeds)
+        if full.ok:
+            full.reason = "ok"
+            return full
+        return res
 
     def run_joint_trajectory(self, targets: dict[str, np.ndarray], settle_s: float = 0.25,
                              fingers: dict[str, float] | None = None, peak_speed: float = PEAK_SPEED) -> float:
