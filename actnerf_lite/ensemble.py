@@ -32,6 +32,7 @@ class FitConfig:
     mask_weight: float = 0.1  # opacity vs mask (segmented images)
     tv_density: float = 1e-6  # total variation added straight to the grid gradient
     tv_colour: float = 1e-7
+    anchor: float = 0.0  # pull of unconstrained colours back to each member's initial draw
     lr_decay_steps: int = 2000  # lr halves every this many steps
     warmup_steps: int = 30  # steps before the occupancy grid follows the learned density
     occupancy_every: int = 16  # refresh the occupancy grid every this many steps
@@ -167,6 +168,7 @@ class NerfEnsemble:
             self.optimizer.zero_grad(set_to_none=False)
             loss.backward()
             self.field.add_tv_grad(cfg.tv_density, cfg.tv_colour)
+            self.field.add_anchor_grad(cfg.anchor)
             lr = cfg.lr * 0.5 ** (self.total_steps / cfg.lr_decay_steps)
             for group in self.optimizer.param_groups:
                 group["lr"] = lr
@@ -223,7 +225,7 @@ class NerfEnsemble:
     def state_dict(self) -> dict:
         """Everything needed to resume: grids, optimiser state, settings."""
         return {
-            "grid": self.field.grid.detach().cpu(),
+            "table": self.field.table.detach().cpu(),
             "optimizer": self.optimizer.state_dict(),
             "half_size": self.half_size,
             "members": self.members,
@@ -243,7 +245,7 @@ class NerfEnsemble:
         s = torch.load(path, map_location="cpu", weights_only=False)
         ens = cls(s["half_size"], s["members"], s["resolution"], s["seed"], FitConfig(**s["config"]), device)
         with torch.no_grad():
-            ens.field.grid.copy_(s["grid"])
+            ens.field.table.copy_(s["table"])
         ens.optimizer.load_state_dict(s["optimizer"])
         ens.total_steps = s["total_steps"]
         return ens

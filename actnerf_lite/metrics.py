@@ -68,3 +68,14 @@ def fscore(pred: trimesh.Trimesh, truth: trimesh.Trimesh, tau: float = FSCORE_TA
     recall = float(np.mean(cKDTree(p).query(t, k=1)[0] < tau))
     f = 0.0 if precision + recall == 0 else 2 * precision * recall / (precision + recall)
     return {"precision": precision, "recall": recall, "fscore": f}
+
+
+def variance_vs_error(ensemble: NerfEnsemble, validation: GroundTruthViews) -> dict[str, np.ndarray | float]:
+    """Per validation view: mean RGB variance of the ensemble and squared error of its mean, with
+    their Spearman rank correlation (how well the uncertainty tracks the error)."""
+    from scipy.stats import spearmanr
+
+    r = ensemble.render(validation.poses, validation.intr)
+    var = r.rgb_variance.cpu().numpy().reshape(len(validation), -1).mean(1)
+    err = ((r.mean_rgb.cpu().numpy() - validation.rgb) ** 2).sum(-1).reshape(len(validation), -1).mean(1)
+    return {"variance": var, "error": err, "spearman": float(spearmanr(var, err).statistic)}

@@ -1,0 +1,132 @@
+"""``python -m actnerf_lite bench``: speed of the NeRF ensemble on this machine.
+
+Measures, in one run (so the figures are comparable under the same load):
+  * seconds for a 5-member ensemble to reach the target held-out PSNR (views on the trained
+    hemisphere) on the Cheez-It box at 64x64 from 30 views (evaluation time excluded);
+  * milliseconds to render one 64x64 view per member;
+  * seconds to score the RGB uncertainty of 300 candidate poses at 32x32 with all members;
+  * the training-step time of the channel-stacked ensemble against a loop over single members.
+The machine's load average is recorded with the figures: on a busy 2-core machine everything is
+slower, so compare ratios within one run. The workcell, planner and pose-recovery benchmarks
+are scripts under ``benchmarks/``.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import time
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from actnerf_lite.config import fast_or
+
+HELP = "Benchmark the NeRF ensemble: time to a PSNR target, render time, candidate scoring time."
+
+
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--object", default="cheezit")
+    p.add_argument("--target-psnr", type=float, default=27.0)
+    p.add_argument("--max-seconds", type=float, default=None, help="give up after this much training (default 120, fast 10)")
+    p.add_argument("--out", default="runs/bench", help="folder for bench.json")
+    p.add_argument("--json", action="store_true")
+
+
+def _train_to_target(args, res: int, views: int) -> dict:
+    from actnerf_lite.metrics import evaluate_psnr
+    from actnerf_lite.training import fit_object
+
+    cap = args.max_seconds if args.max_seconds is not None else fast_or(120.0, 10.0)
+    run = fit_object(args.object, kind="hemisphere", n_views=views, res=res, steps=1, progress=False)
+    trained, history, reached = run.report.seconds, [], None
+    chunk = fast_or(3.0, 2.0)
+    while trained < cap:
+        trained += run.ensemble.fit(run.dataset, seconds=chunk, progress=False).seconds
+        p = evaluate_psnr(run.ensemble, run.validation)
+        history.append((round(trained, 2), round(p["psnr_exposed"], 2)))
+        if p["psnr_exposed"] >= args.target_psnr:
+            reached = trained
+            break
+    return {"run": run, "seconds_to_target": reached, "history": history,
+            "final_psnr_exposed": history[-1][1] if history else float("nan"),
+            "steps": run.ensemble.total_steps}
+
+
+def _time(fn, repeat: int = 3) -> float:
+    fn()  # warm-up
+    best = float("inf")
+    for _ in range(repeat):
+        t = time.perf_counter()
+        fn()
+        best = min(best, time.perf_counter() - t)
+    return best
+
+
+def _stacked_vs_loop(run, steps: int = 5) -> dict:
+    """Seconds per training step: one channel-stacked 5-member field vs five 1-member fields."""
+    from actnerf_lite.ensemble import NerfEnsemble
+
+    stacked = NerfEnsemble(run.obj.box_half_size, 5, run.ensemble.resolution, seed=1)
+    singles = [NerfEnsemble(run.obj.box_half_size, 1, run.ensemble.resolution, seed=10 + k) for k in range(5)]
+    t_stacked = _time(lambda: stacked.fit(run.dataset, steps=steps, progress=False), 2) / steps
+    t_loop = _time(lambda: [s.fit(run.dataset, steps=steps, progress=False) for s in singles], 2) / steps
+    return {"seconds_per_step_stacked": t_stacked, "seconds_per_step_loop": t_loop,
+            "loop_over_stacked": t_loop / t_stacked}
+
+
+def run(args: argparse.Namespace) -> dict:
+    from actnerf_lite.cameras import Intrinsics
+    from actnerf_lite.geometry import look_at, sample_shell
+
+    load_before = os.getloadavg()[0]
+    res, views = fast_or(64, 32), fast_or(30, 12)
+    tr = _train_to_target(args, res, views)
+    ens, run_ = tr["run"].ensemble, tr["run"]
+    M = ens.members
+    view_ms = _time(lambda: ens.render(run_.validation.poses[:8], run_.intr)) / (8 * M) * 1000
+    rng = np.random.default_rng(0)
+    r0 = run_.obj.view_radius
+    cands = look_at(sample_shell(300, 0.8 * r0, 1.2 * r0, rng))
+    small = Intrinsics(32, 32, run_.intr.fovy_deg)
+    score_s = _time(lambda: ens.render(cands, small).rgb_variance.sum((1, 2)), 1)
+    result = {
+        "object": run_.obj.name,
+        "res": res,
+        "views": views,
+        "members": M,
+        "target_psnr_exposed": args.target_psnr,
+        "seconds_to_target": tr["seconds_to_target"],
+        "final_psnr_exposed": tr["final_psnr_exposed"],
+        "train_steps": tr["steps"],
+        "psnr_history": tr["history"],
+        "ms_per_view_per_member": view_ms,
+        "seconds_score_300_candidates_32px": score_s,
+        **_stacked_vs_loop(run_),
+        "torch_threads": torch.get_num_threads(),
+        "load_average_before": load_before,
+        "load_average_after": os.getloadavg()[0],
+    }
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    (out / "bench.json").write_text(json.dumps(result, indent=2))
+    if not args.json:
+        _print_table(result)
+        return {"written": str(out / "bench.json")}
+    return result
+
+
+def _print_table(r: dict) -> None:
+    reached = r["seconds_to_target"]
+    rows = [
+        (f"seconds to {r['target_psnr_exposed']:.0f} dB (exposed, {r['res']}px, {r['views']} views)",
+         f"{reached:.1f}" if reached else f"not reached: {r['final_psnr_exposed']:.2f} dB after {r['psnr_history'][-1][0]:.0f} s"),
+        ("ms per view per member", f"{r['ms_per_view_per_member']:.1f}"),
+        ("seconds to score 300 candidates at 32px", f"{r['seconds_score_300_candidates_32px']:.2f}"),
+        ("step time, loop / channel-stacked", f"{r['loop_over_stacked']:.2f}x"),
+        ("load average before / after", f"{r['load_average_before']:.1f} / {r['load_average_after']:.1f}"),
+    ]
+    w = max(len(a) for a, _ in rows)
+    for a, b in rows:
+        print(f"{a:<{w}}  {b}")
