@@ -86,13 +86,14 @@ class RobotState:
                             for a, T in self.arm_cameras.items()}
 
     @classmethod
-    def from_workcell(cls, workcell, flip_possible: bool = False) -> "RobotState":
-        """The state of a :class:`actnerf_lite.sim.workcell.Workcell` (believed poses only)."""
+    def from_workcell(cls, workcell, flip_possible: bool = False, reach_budget_s: float = 0.3) -> "RobotState":
+        """The state of a :class:`actnerf_lite.sim.workcell.Workcell` (believed poses only);
+        ``reach_budget_s``: IK seconds per reachability query for poses its map cannot settle."""
         from actnerf_lite.sim.workcell import ARM_NAMES
 
         return cls(T_world_obj=workcell.believed_object_pose,
                    arm_cameras={a: workcell.camera_pose(a) for a in ARM_NAMES},
-                   reachable=lambda P: np.asarray(workcell.reachable(P), bool),
+                   reachable=lambda P: np.asarray(workcell.reachable(P, budget_s=reach_budget_s), bool),
                    arm_bases={a: workcell.layout.base_pose(a)[:3, 3] for a in ARM_NAMES},
                    flip_possible=flip_possible)
 
