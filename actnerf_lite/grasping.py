@@ -1,0 +1,308 @@
+"""Grasp for the flip from the partial model (paper section IV-C, eq. 9).
+
+The paper feeds a depth image of the partial NeRF to AnyGrasp (a closed SDK) and prunes and scores
+its candidates. This module replaces AnyGrasp by an open generator of the one grasp family the
+workcell executes (``shared/reference/simulation.md``): a lateral, horizontal parallel-jaw grasp
+whose hand reaches over and comes in horizontally along the approach axis ``a``, fingers closing
+along the horizontal axis ``c`` (``a = z x c``), pads ``depth`` inside the near face.
+
+Pipeline of :func:`best_grasp`:
+
+1. **Point cloud**: render mean depth and opacity of the ensemble from ``n_views`` horizontal
+   cameras around the object at the reference height; back-project pixels with opacity > 0.5
+   (surface at ``D / O``) into the object frame; normals by local PCA (``scipy.spatial.cKDTree``),
+   turned towards the camera that saw the point (for display; the grasp uses the patches).
+2. **Candidates** (lateral): for each closing direction (``n_angles`` over 180 deg), approach
+   side and height, the near face along the approach axis comes from the cloud and the pads sit
+   2.5 cm inside it (like the workcell's default grasp).
+3. **Measures**: per finger, a +-2 cm patch of parallel rays along the closing line is rendered
+   by every member: the contacts (mean surface position of each patch, so the jaws are antipodal
+   along the line) give the width; ``theta`` = mean angle between the closing line and the normal
+   of the plane fitted to each patch's surface (0 for a flat face square to the fingers);
+   ``O`` = mean opacity; ``U_d = sqrt(mean member depth variance)`` over both patches.
+4. **Pruning** (first failing rule is the reason): height more than 0.1 x object height from the
+   reference height, ``O < 0.4``, ``theta > 0.7`` rad, wider than the 8 cm opening minus 5 mm.
+5. **Score** ``G_s = (1 - theta) / U_d``; ``flip_possible = best G_s >= threshold``.
+
+Departure: the reference height is mid-height, raised where the hand (pad centre at least 5 cm
+above the table, ``flip.MIN_GRASP_HEIGHT_M``) cannot go that low (the short Rubik's cube).
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+import torch
+from scipy.spatial import cKDTree
+
+from actnerf_lite import geometry as geo
+from actnerf_lite.cameras import Intrinsics, rays_from_poses
+from actnerf_lite.config import fast_or
+
+#: Pruning rules of the authors' code.
+HEIGHT_TOL_FRAC = 0.1
+MAX_THETA_RAD = 0.7
+MIN_OPACITY = 0.4
+PATCH_HALF_M = 0.02
+#: The Panda opens 8 cm; the flip planner refuses grasps within 5 mm of that.
+MAX_WIDTH_M = 0.08 - 0.005
+MIN_WIDTH_M = 0.01  # narrower contacts mean the patches did not find two faces
+#: Pad centre at least this far above the table (the flip planner's limit) and this deep in the face.
+MIN_GRASP_HEIGHT_M = 0.05
+PAD_DEPTH_M = 0.025
+#: Default score threshold for ``flip_possible`` (1/m): e.g. theta 0.1 with a 6 mm depth spread.
+DEFAULT_THRESHOLD = 150.0
+_U_D_FLOOR_M = 1e-4  # keeps G_s finite for a perfectly agreeing ensemble
+
+
+@dataclass
+class PointCloud:
+    """Object-frame surface points of the model, seen from horizontal cameras."""
+
+    points: np.ndarray  # (N, 3)
+    normals: np.ndarray  # (N, 3) unit, outward (towards the seeing camera)
+    depth_var: np.ndarray  # (N,) member variance of the rendered depth at the pixel
+    opacity: np.ndarray  # (N,) mean opacity at the pixel
+    cameras: np.ndarray  # (B, 4, 4) the camera-to-object poses used
+
+    def height_estimate(self) -> tuple[float, float]:
+        """(mid-height z, height) from the 1st-99th percentile of the points' z."""
+        if len(self.points) == 0:
+            raise ValueError("the model's point cloud is empty: is the ensemble fitted?")
+        lo, hi = np.percentile(self.points[:, 2], [1.0, 99.0])
+        return float(0.5 * (lo + hi)), float(hi - lo)
+
+
+@dataclass
+class GraspCandidate:
+    """A lateral grasp in the object frame, with its measures (NaN until measured)."""
+
+    center: np.ndarray  # (3,) between the pads
+    closing_axis: np.ndarray  # (3,) horizontal unit
+    approach: np.ndarray  # (3,) horizontal unit, the direction the hand moves in
+    width: float  # contact distance, m
+    contacts: np.ndarray  # (2, 3) finger contacts (-c side, +c side)
+    theta: float = float("nan")
+    opacity: float = float("nan")
+    u_d: float = float("nan")
+    score: float = float("nan")
+    height_offset: float = float("nan")  # z - reference height, m
+
+    def to_sim_grasp(self):
+        """The workcell's :class:`actnerf_lite.sim.flip.Grasp` (score carried along)."""
+        from actnerf_lite.sim.flip import Grasp
+
+        return Grasp(self.center.copy(), self.closing_axis.copy(), float(self.width),
+                     float(self.score) if np.isfinite(self.score) else 0.0)
+
+
+@dataclass
+class GraspResult:
+    """Output of :func:`best_grasp`."""
+
+    best: GraspCandidate | None
+    candidates: list[GraspCandidate]  # kept after pruning, best score first
+    pruned: list[tuple[GraspCandidate, str]]
+    flip_possible: bool
+    threshold: float
+    cloud: PointCloud | None = None
+    z_ref: float = 0.0
+    height: float = 0.0
+    prune_counts: dict[str, int] = field(default_factory=dict)
+
+
+def grasp_score(theta: np.ndarray | float, u_d: np.ndarray | float) -> np.ndarray:
+    """Eq. (9): ``G_s = (1 - theta) / U_d`` (U_d floored at 0.1 mm)."""
+    return (1.0 - np.asarray(theta, float)) / np.maximum(np.asarray(u_d, float), _U_D_FLOOR_M)
+
+
+def horizontal_cameras(ensemble, z: float, n_views: int, fovy_deg: float = 45.0) -> np.ndarray:
+    """``n_views`` level cameras around the object at height ``z``, framing its cube (B, 4, 4)."""
+    r = max(1.1 * np.sqrt(2.0) * ensemble.half_size / np.sin(np.radians(fovy_deg / 2)), 0.12)
+    phi = np.arange(n_views) * 2 * np.pi / n_views
+    eyes = np.stack([r * np.cos(phi), r * np.sin(phi), np.full(n_views, z)], 1)
+    return geo.look_at(eyes, np.array([0.0, 0.0, z]))
+
+
+def model_point_cloud(ensemble, z: float = 0.0, intr: Intrinsics | None = None,
+                      n_views: int | None = None, min_opacity: float = 0.5, k: int = 12) -> PointCloud:
+    """Back-project the ensemble's mean depth from horizontal views into an object-frame cloud."""
+    intr = intr or Intrinsics(fast_or(48, 32), fast_or(48, 32), 45.0)
+    n_views = n_views or fast_or(12, 8)
+    poses = horizontal_cameras(ensemble, z, n_views, intr.fovy_deg)
+    out = ensemble.render(poses, intr)
+    o, d = rays_from_poses(poses, intr)
+    O = out.opacity.mean(0).numpy()
+    D = out.depth.mean(0).numpy()
+    keep = O > min_opacity
+    t = D[keep] / O[keep]
+    pts = o.numpy()[keep] + d.numpy()[keep] * t[:, None]
+    var = out.depth_variance.numpy()[keep]
+    eye = o.numpy()[keep]
+    normals = np.zeros_like(pts)
+    if len(pts) >= 3:
+        _, idx = cKDTree(pts).query(pts, k=min(k, len(pts)))
+        nb = pts[idx] - pts[idx].mean(1, keepdims=True)
+        _, _, vt = np.linalg.svd(nb, full_matrices=False)
+        normals = vt[:, -1]
+        flip = np.sum(normals * (eye - pts), 1) < 0
+        normals[flip] *= -1
+    return PointCloud(pts.astype(float), normals, var, O[keep], poses)
+
+
+def generate_candidates(cloud: PointCloud, z_ref: float, height: float, n_angles: int | None = None,
+                        n_heights: int = 9, depth: float = PAD_DEPTH_M, slab_m: float = 0.01) -> list[GraspCandidate]:
+    """Lateral candidates: closing directions (``n_angles`` over 180 deg) x approach sides x heights.
+
+    For each, the near face along the approach axis is the cloud's extreme point in a horizontal
+    slab at that height, and the pads sit ``depth`` inside it. Heights span +-0.2 x height around
+    ``z_ref`` (so that the height rule has something to prune). Contacts, width, theta and the
+    patch measures come from :func:`measure_patches`.
+    """
+    n_angles = n_angles or fast_or(12, 8)
+    pts = cloud.points
+    out: list[GraspCandidate] = []
+    for phi in np.arange(n_angles) * np.pi / n_angles:
+        c = np.array([np.cos(phi), np.sin(phi), 0.0])
+        for side in (1.0, -1.0):
+            a_out = side * np.array([-np.sin(phi), np.cos(phi), 0.0])  # from the centre to the hand
+            for z in z_ref + np.linspace(-0.2, 0.2, n_heights) * height:
+                slab = np.abs(pts[:, 2] - z) < slab_m
+                if slab.sum() < 4:
+                    continue
+                base = a_out * (float(np.max(pts[slab] @ a_out)) - depth) + np.array([0.0, 0.0, z])
+                out.append(GraspCandidate(base, c, -a_out, float("nan"), np.stack([base, base]),
+                                          height_offset=float(z - z_ref)))
+    return out
+
+
+def surface_distance(weights: torch.Tensor, t: torch.Tensor, level: float = 0.3) -> torch.Tensor:
+    """Distance along each ray (R,) where the accumulated opacity first reaches ``level``
+    (robust to the soft, half-fitted surfaces of a partial model, unlike D / O; inf where never
+    reached)."""
+    acc = weights.cumsum(-1)
+    idx = (acc < level).sum(-1).clamp_max(t.shape[-1] - 1)
+    d = t.gather(-1, idx[:, None])[:, 0]
+    return torch.where(acc[:, -1] >= level, d, torch.full_like(d, float("inf")))
+
+
+def _patch_plane_angle(points: np.ndarray, toward: np.ndarray) -> float:
+    """Angle (rad) between a patch's fitted plane normal and ``toward`` (the finger's side)."""
+    if len(points) < 6:
+        return float(np.pi / 2)
+    _, _, vt = np.linalg.svd(points - points.mean(0), full_matrices=False)
+    return float(np.arccos(np.clip(abs(vt[-1] @ toward), 0.0, 1.0)))
+
+
+@torch.no_grad()
+def measure_patches(ensemble, candidates: list[GraspCandidate], patch_half: float = PATCH_HALF_M,
+                    n_side: int = 7) -> None:
+    """Measure each candidate from the members' renders of its two finger patches.
+
+    A patch is ``n_side x n_side`` parallel rays over +-``patch_half`` (along the approach axis
+    and z) shot along the closing line from outside the model's cube towards the grasp centre,
+    one patch per finger. Fills ``opacity`` (mean O), ``u_d`` (sqrt of the mean member depth
+    variance), the contacts and ``width`` (mean position along the closing line of each patch's
+    surface points, :func:`surface_distance` of the members' mean weights), ``center`` (their midpoint), ``theta`` (mean angle between the closing line
+    and the normal of the plane fitted to each patch's surface points) and ``score``.
+    """
+    if not candidates:
+        return
+    g = np.linspace(-patch_half, patch_half, n_side)
+    uu, vv = [a.ravel() for a in np.meshgrid(g, g, indexing="ij")]
+    reach = 2.0 * np.sqrt(3.0) * ensemble.half_size  # starts outside the cube
+    origins, dirs = [], []
+    for cand in candidates:
+        c = cand.closing_axis
+        offs = uu[:, None] * cand.approach + vv[:, None] * np.array([0.0, 0.0, 1.0])
+        for sign in (1.0, -1.0):  # finger on the -c side shoots along +c, and vice versa
+            origins.append(cand.center - sign * c * reach + offs)
+            dirs.append(np.broadcast_to(sign * c, offs.shape))
+    o_np, d_np = np.concatenate(origins), np.concatenate(dirs)
+    r = ensemble.render_rays(torch.as_tensor(o_np, dtype=torch.float32, device=ensemble.device),
+                             torch.as_tensor(d_np, dtype=torch.float32, device=ensemble.device),
+                             with_weights=True)
+    n = len(uu)
+    shape = (len(candidates), 2, n)
+    O = r.opacity.mean(0).cpu().numpy().reshape(shape)
+    V = r.depth.var(0, unbiased=False).cpu().numpy().reshape(shape)
+    t_surf = surface_distance(r.weights.mean(0), r.t).cpu().numpy()
+    with np.errstate(invalid="ignore"):
+        surf = (o_np + d_np * t_surf[:, None]).reshape(*shape, 3)
+    for i, cand in enumerate(candidates):
+        c = cand.closing_axis
+        cand.opacity = float(O[i].mean())
+        cand.u_d = float(np.sqrt(V[i].mean()))
+        thetas, contacts = [], []
+        for k, sign in enumerate((1.0, -1.0)):
+            pts = surf[i, k][np.isfinite(surf[i, k]).all(1)]
+            thetas.append(_patch_plane_angle(pts, c))
+            along = float(np.mean(pts @ c)) if len(pts) else float(cand.center @ c) - sign * 0.5 * MAX_WIDTH_M
+            contacts.append(cand.center + c * (along - cand.center @ c))
+        cand.contacts = np.stack(contacts)
+        cand.width = float((contacts[1] - contacts[0]) @ c)
+        cand.center = 0.5 * (contacts[0] + contacts[1])
+        cand.theta = float(np.mean(thetas))
+        cand.score = float(grasp_score(cand.theta, cand.u_d))
+
+
+def prune(candidates: list[GraspCandidate], height: float) -> tuple[list[GraspCandidate], list[tuple[GraspCandidate, str]]]:
+    """Split measured candidates into kept and pruned-with-reason (first failing rule)."""
+    kept, pruned = [], []
+    for cand in candidates:
+        if abs(cand.height_offset) > HEIGHT_TOL_FRAC * height + 1e-9:
+            reason = (f"height: {cand.height_offset * 100:+.1f} cm from the reference height "
+                      f"(limit {HEIGHT_TOL_FRAC * height * 100:.1f} cm)")
+        elif not cand.opacity >= MIN_OPACITY:
+            reason = f"opacity: mean O {cand.opacity:.2f} < {MIN_OPACITY} over the patch"
+        elif not cand.theta <= MAX_THETA_RAD:
+            reason = f"angle: theta {cand.theta:.2f} rad > {MAX_THETA_RAD}"
+        elif not cand.width < MAX_WIDTH_M:
+            reason = f"width: {cand.width * 100:.1f} cm does not fit the 8 cm opening"
+        elif not cand.width > MIN_WIDTH_M:
+            reason = f"width: {cand.width * 100:.1f} cm, no object between the jaws"
+        else:
+            kept.append(cand)
+            continue
+        pruned.append((cand, reason))
+    kept.sort(key=lambda g: -g.score)
+    return kept, pruned
+
+
+def reference_height(mid: float, height: float) -> float:
+    """Mid-height, raised so that the pad centre is at least 5 cm above the table (object upright)."""
+    return max(mid, mid - height / 2 + MIN_GRASP_HEIGHT_M)
+
+
+def best_grasp(ensemble, obj_height: float | None = None, intr: Intrinsics | None = None,
+               threshold: float = DEFAULT_THRESHOLD, n_views: int | None = None,
+               n_angles: int | None = None) -> GraspResult:
+    """Generate, measure, prune and score lateral grasps on a (partial) ensemble.
+
+    Args:
+        ensemble: a :class:`~actnerf_lite.ensemble.NerfEnsemble` (object frame, z up).
+        obj_height: the object's height if known (mid-height is then z = 0, the bbox centre);
+            None estimates mid-height and height from the model's point cloud.
+        intr: camera of the point-cloud renders (default 48 px, fast 32).
+        threshold: ``flip_possible`` when the best ``G_s`` reaches it.
+    """
+    if obj_height is not None and not (np.isfinite(obj_height) and obj_height > 0):
+        raise ValueError(f"obj_height must be a positive number of metres or None, got {obj_height}")
+    if not np.isfinite(threshold):
+        raise ValueError(f"threshold must be finite, got {threshold}")
+    if obj_height is None:
+        mid, height = model_point_cloud(ensemble, 0.0, intr, n_views).height_estimate()
+    else:
+        mid, height = 0.0, float(obj_height)
+    z_ref = reference_height(mid, height)
+    cloud = model_point_cloud(ensemble, z_ref, intr, n_views)
+    cands = generate_candidates(cloud, z_ref, height, n_angles)
+    measure_patches(ensemble, cands)
+    kept, pruned = prune(cands, height)
+    counts: dict[str, int] = {}
+    for _, why in pruned:
+        key = why.split(":")[0].split(" ")[0]
+        counts[key] = counts.get(key, 0) + 1
+    best = kept[0] if kept else None
+    return GraspResult(best, kept, pruned, bool(best is not None and best.score >= threshold),
+                       threshold, cloud, z_ref, height, counts)

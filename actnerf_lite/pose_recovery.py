@@ -1,0 +1,383 @@
+"""Pose re-acquisition after a flip (paper section IV-D, Table III), iNeRF-style.
+
+After the flip the robot captures K images (default 4) from camera poses it knows; the object's
+new pose ``T_world_obj`` is the one whose ensemble renders best match the captures. The search is
+over a 6-DoF delta on the nominal (intended) pose, a translation plus a rotation vector about the
+object's centre, both in world axes::
+
+    T_world_obj(x) = [ exp([r]) R_nom | t_nom + t ],   x = (t / T_SCALE_M, r / R_SCALE_RAD)
+
+(scaled so that one unit is 1 cm or 5 degrees, which keeps the simplex, Powell's line searches and
+COBYLA's trust region sensible for both halves).
+
+Losses: ``"ssd"`` (the paper: squared differences, per pixel and channel, over a fixed crop around
+the object in each capture) and ``"l1crop"`` (the authors' code: mean absolute difference over the
+object's bounding-box crop). Both are per-image means summed over the images used, so the scale
+does not depend on the crop size. Background pixels of a capture (outside its mask) are black,
+like the model's renders.
+
+Optimisers: Nelder-Mead, COBYLA and Powell from ``scipy.optimize``, each from the nominal pose and
+``n_starts`` perturbed starts (sigma_t 3 cm as a norm, sigma_rot 4 degrees per axis); "combined"
+keeps the lowest loss over every run. ``"adam"`` adds the gradient-based iNeRF baseline: Adam on
+the same 6 parameters, differentiating through :meth:`NerfEnsemble.render_rays`, from the nominal
+pose only (as iNeRF). ``multi=False`` is the single-image variant: the first capture only.
+
+Cost: renders are cheap by construction: captures are block-averaged to at most ``work_res`` px
+(default 32), and only the pixels of each capture's crop are rendered, with few samples per ray.
+"""
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+from typing import Any, Sequence
+
+import numpy as np
+import torch
+from scipy import optimize
+from scipy.spatial.transform import Rotation
+from tqdm.auto import tqdm
+
+from actnerf_lite import geometry as geo
+from actnerf_lite.cameras import Intrinsics, rays_from_pose_tensor
+from actnerf_lite.config import fast_or
+
+#: One unit of the search vector: 1 cm of translation, 5 degrees of rotation.
+T_SCALE_M = 0.01
+R_SCALE_RAD = float(np.radians(5.0))
+#: Start perturbations (method.md): translation norm ~3 cm (per axis 3/sqrt(3) cm), 4 deg per axis.
+START_SIGMA_T_M = 0.03
+START_SIGMA_ROT_DEG = 4.0
+OPTIMISERS: tuple[str, ...] = ("nelder-mead", "cobyla", "powell", "adam")
+LOSSES: tuple[str, ...] = ("ssd", "l1crop")
+
+
+# ------------------------------------------------------------------------------------ data types
+@dataclass
+class RunResult:
+    """One optimiser run from one start (start 0 = the nominal pose)."""
+
+    optimiser: str
+    start: int
+    loss: float
+    T_world_obj: np.ndarray
+    seconds: float
+    n_evals: int
+    trace: list[float] = field(default_factory=list)  # loss of every evaluation, in order
+
+
+@dataclass
+class Recovery:
+    """Result of :func:`reacquire`: the lowest-loss pose over all runs ("combined")."""
+
+    T_world_obj: np.ndarray
+    loss: float
+    runs: list[RunResult]
+    seconds: float
+    multi: bool
+    loss_name: str
+
+    @property
+    def best(self) -> RunResult:
+        return min(self.runs, key=lambda r: r.loss)
+
+    @property
+    def n_evals(self) -> int:
+        return sum(r.n_evals for r in self.runs)
+
+    def best_of(self, optimiser: str) -> RunResult:
+        """The lowest-loss run of one optimiser over its starts (that optimiser's row of Table III)."""
+        runs = [r for r in self.runs if r.optimiser == optimiser]
+        if not runs:
+            raise ValueError(f"no run of {optimiser!r} in this recovery (ran: "
+                             f"{sorted({r.optimiser for r in self.runs})})")
+        return min(runs, key=lambda r: r.loss)
+
+
+@dataclass
+class _Image:
+    """One capture prepared for the loss: crop pixel indices, target colours, camera pose."""
+
+    T_world_cam: np.ndarray
+    pix: torch.Tensor  # (P,) flat indices into the working-resolution image
+    target: torch.Tensor  # (P, 3) float32
+    crop: tuple[int, int, int, int]  # r0, r1, c0, c1 at working resolution
+
+
+# ------------------------------------------------------------------------------------ helpers
+def pose_from_x(x: np.ndarray, T_nominal: np.ndarray) -> np.ndarray:
+    """``T_world_obj`` for a scaled search vector ``x`` (6,) around ``T_nominal``."""
+    x = np.asarray(x, float)
+    R = Rotation.from_rotvec(x[3:6] * R_SCALE_RAD).as_matrix() @ T_nominal[:3, :3]
+    return geo.make_pose(R, T_nominal[:3, 3] + x[:3] * T_SCALE_M)
+
+
+def x_from_pose(T_world_obj: np.ndarray, T_nominal: np.ndarray) -> np.ndarray:
+    """Inverse of :func:`pose_from_x`."""
+    r = Rotation.from_matrix(T_world_obj[:3, :3] @ T_nominal[:3, :3].T).as_rotvec()
+    return np.concatenate([(T_world_obj[:3, 3] - T_nominal[:3, 3]) / T_SCALE_M, r / R_SCALE_RAD])
+
+
+def _skew(v: torch.Tensor) -> torch.Tensor:
+    z = v.new_zeros(())
+    return torch.stack([torch.stack([z, -v[2], v[1]]), torch.stack([v[2], z, -v[0]]),
+                        torch.stack([-v[1], v[0], z])])
+
+
+def _unpack(capture: Any) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(rgb, mask, T_world_cam) from a tuple or from a workcell ``Capture``."""
+    if hasattr(capture, "T_world_cam") and hasattr(capture, "rgb"):
+        return capture.rgb, getattr(capture, "object_mask", getattr(capture, "mask", None)), capture.T_world_cam
+    if isinstance(capture, (tuple, list)) and len(capture) == 3:
+        return capture[0], capture[1], capture[2]
+    raise ValueError("each capture must be (rgb (H,W,3), mask (H,W), T_world_cam (4,4)) or a workcell Capture")
+
+
+def _block_mean(a: np.ndarray, f: int) -> np.ndarray:
+    """Average ``f x f`` pixel blocks of an (H, W, ...) array (H, W divisible by f)."""
+    H, W = a.shape[:2]
+    return a.reshape(H // f, f, W // f, f, *a.shape[2:]).mean(axis=(1, 3))
+
+
+def working_intrinsics(intr: Intrinsics, work_res: int) -> tuple[Intrinsics, int]:
+    """The downsampled camera (same field of view) and the integer block factor."""
+    f = max(1, int(np.ceil(max(intr.width, intr.height) / work_res)))
+    while f > 1 and (intr.width % f or intr.height % f):
+        f -= 1
+    return Intrinsics(intr.width // f, intr.height // f, intr.fovy_deg), f
+
+
+def prepare_captures(captures: Sequence[Any], intr: Intrinsics, work_res: int = 32,
+                     margin: float = 0.15, max_pixels: int | None = None,
+                     seed: int = 0) -> tuple[list[_Image], Intrinsics]:
+    """Validate, downsample and crop the captures; keep at most ``max_pixels`` pixels of each
+    crop (a seeded random subset, fixed for the whole optimisation). Raises ``ValueError`` on
+    bad input."""
+    rng = np.random.default_rng(seed)
+    if captures is None or len(captures) == 0:
+        raise ValueError("reacquire needs at least one capture (rgb, mask, T_world_cam); got none")
+    wintr, f = working_intrinsics(intr, work_res)
+    out = []
+    for k, cap in enumerate(captures):
+        rgb, mask, T = _unpack(cap)
+        rgb = np.asarray(rgb)
+        rgb = rgb.astype(np.float32) / 255.0 if rgb.dtype == np.uint8 else rgb.astype(np.float32)
+        if rgb.shape != (intr.height, intr.width, 3):
+            raise ValueError(f"capture {k}: rgb has shape {rgb.shape}, expected "
+                             f"({intr.height}, {intr.width}, 3) from the intrinsics")
+        mask = np.ones(rgb.shape[:2], bool) if mask is None else np.asarray(mask, bool)
+        if mask.shape != rgb.shape[:2]:
+            raise ValueError(f"capture {k}: mask has shape {mask.shape}, rgb {rgb.shape[:2]}")
+        if not np.all(np.isfinite(rgb)):
+            raise ValueError(f"capture {k}: rgb contains NaN or inf")
+        T = geo.check_finite_pose(T, f"capture {k} T_world_cam")
+        if T.shape != (4, 4):
+            raise ValueError(f"capture {k}: T_world_cam must be 4x4, got {T.shape}")
+        if not mask.any():
+            raise ValueError(f"capture {k}: the object is not visible (empty mask)")
+        img = _block_mean(rgb * mask[..., None], f)
+        m = _block_mean(mask.astype(np.float32), f) > 0
+        rows, cols = np.nonzero(m)
+        pad = int(np.ceil(margin * max(np.ptp(rows) + 1, np.ptp(cols) + 1))) + 1
+        r0, r1 = max(rows.min() - pad, 0), min(rows.max() + pad + 1, wintr.height)
+        c0, c1 = max(cols.min() - pad, 0), min(cols.max() + pad + 1, wintr.width)
+        rr, cc = np.meshgrid(np.arange(r0, r1), np.arange(c0, c1), indexing="ij")
+        pix = (rr * wintr.width + cc).ravel()
+        if max_pixels and len(pix) > max_pixels:
+            pix = np.sort(rng.choice(pix, max_pixels, replace=False))
+        pix = torch.as_tensor(pix)
+        out.append(_Image(T, pix, torch.as_tensor(img.reshape(-1, 3)[pix.numpy()]), (r0, r1, c0, c1)))
+    return out, wintr
+
+
+class PoseLoss:
+    """The image discrepancy of a candidate object pose against prepared captures.
+
+    ``__call__(x)`` (numpy, scaled search vector) is what the scipy optimisers minimise;
+    :meth:`torch_loss` is the differentiable version used by Adam.
+    """
+
+    def __init__(self, ensemble, images: list[_Image], intr: Intrinsics, T_nominal: np.ndarray,
+                 loss: str = "ssd", n_samples: int | None = None) -> None:
+        if loss not in LOSSES:
+            raise ValueError(f"unknown loss {loss!r}: choose one of {', '.join(LOSSES)}")
+        self.ensemble, self.images, self.intr, self.loss_name = ensemble, images, intr, loss
+        self.T_nominal = np.asarray(T_nominal, float)
+        self.n_samples = n_samples or fast_or(32, 24)
+        self.device = ensemble.device
+        self.T_wc = torch.as_tensor(np.stack([im.T_world_cam for im in images]), dtype=torch.float32)
+        self.target = torch.cat([im.target for im in images]).to(self.device)
+        self.sizes = [len(im.pix) for im in images]
+        self.n_evals = 0
+        self.trace: list[float] = []
+
+    def _rays(self, T_obj_cam: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        o, d = rays_from_pose_tensor(T_obj_cam.to(self.device), self.intr)
+        B = o.shape[0]
+        o, d = o.reshape(B, -1, 3), d.reshape(B, -1, 3)
+        return (torch.cat([o[b, im.pix] for b, im in enumerate(self.images)]),
+                torch.cat([d[b, im.pix] for b, im in enumerate(self.images)]))
+
+    def _discrepancy(self, rgb: torch.Tensor) -> torch.Tensor:
+        diff = rgb - self.target
+        per_px = diff.pow(2).mean(-1) if self.loss_name == "ssd" else diff.abs().mean(-1)
+        return sum(p.mean() for p in torch.split(per_px, self.sizes))
+
+    def render(self, T_world_obj: np.ndarray) -> torch.Tensor:
+        """Ensemble-mean colours (P, 3) of every crop pixel for an object pose."""
+        T_oc = geo.invert(T_world_obj)[None] @ self.T_wc.numpy().astype(float)
+        with torch.no_grad():
+            o, d = self._rays(torch.as_tensor(T_oc, dtype=torch.float32))
+            return self.ensemble.render_rays(o, d, self.n_samples).rgb.mean(0)
+
+    def pose_loss(self, T_world_obj: np.ndarray) -> float:
+        """Loss of a pose (not counted as an evaluation)."""
+        return float(self._discrepancy(self.render(T_world_obj)))
+
+    def __call__(self, x: np.ndarray) -> float:
+        if not np.all(np.isfinite(x)):
+            return 1e3
+        value = self.pose_loss(pose_from_x(x, self.T_nominal))
+        self.n_evals += 1
+        self.trace.append(value)
+        return value
+
+    def torch_loss(self, x: torch.Tensor) -> torch.Tensor:
+        """Differentiable loss of a scaled search vector (torch, requires_grad)."""
+        Rn = torch.as_tensor(self.T_nominal[:3, :3], dtype=torch.float32)
+        tn = torch.as_tensor(self.T_nominal[:3, 3], dtype=torch.float32)
+        R = torch.matrix_exp(_skew(x[3:] * R_SCALE_RAD)) @ Rn
+        t = tn + x[:3] * T_SCALE_M
+        R_ow, t_ow = R.T, -(R.T @ t)
+        T_oc = torch.zeros(len(self.images), 4, 4)
+        T_oc[:, :3, :3] = R_ow @ self.T_wc[:, :3, :3]
+        T_oc[:, :3, 3] = (self.T_wc[:, :3, 3] @ R_ow.T) + t_ow
+        T_oc[:, 3, 3] = 1.0
+        o, d = self._rays(T_oc)
+        rgb = self.ensemble.render_rays(o, d, self.n_samples).rgb.mean(0)
+        return self._discrepancy(rgb)
+
+
+def mean_field(ensemble):
+    """A one-member ensemble whose grid holds the members' mean density and mean colour.
+
+    Rendering it costs one member instead of M; where the members agree (a well-fitted model,
+    which is when pose recovery runs) its image is the ensemble-mean image.
+    """
+    from actnerf_lite.ensemble import NerfEnsemble
+
+    f = ensemble.field
+    M = f.members
+    out = NerfEnsemble(f.half_size, 1, f.resolution, ensemble.seed, device=ensemble.device)
+    with torch.no_grad():
+        table = f.table.detach()
+        sigma = torch.nn.functional.softplus(table[:, :M]).mean(1).clamp_min(1e-6)
+        colour = torch.sigmoid(table[:, M:].view(-1, M, 3)).mean(1).clamp(1e-4, 1 - 1e-4)
+        out.field.table[:, 0] = sigma + torch.log(-torch.expm1(-sigma))  # inverse softplus
+        out.field.table[:, 1:] = torch.logit(colour)
+        out.field.occupancy.copy_(f.occupancy)
+    return out
+
+
+# ------------------------------------------------------------------------------------ optimisers
+def _run_scipy(name: str, f: PoseLoss, x0: np.ndarray, max_evals: int) -> np.ndarray:
+    """One scipy run; returns the best x it evaluated."""
+    if name == "nelder-mead":
+        simplex = np.vstack([x0, x0 + np.eye(6)])
+        res = optimize.minimize(f, x0, method="Nelder-Mead", options=dict(
+            maxfev=max_evals, initial_simplex=simplex, xatol=0.05, fatol=1e-7))
+    elif name == "powell":
+        res = optimize.minimize(f, x0, method="Powell", options=dict(maxfev=max_evals, xtol=0.05, ftol=1e-6))
+    elif name == "cobyla":
+        res = optimize.minimize(f, x0, method="COBYLA", options=dict(maxiter=max_evals, rhobeg=1.0, tol=0.05))
+    else:
+        raise ValueError(f"unknown optimiser {name!r}: choose from {', '.join(OPTIMISERS)}")
+    return np.asarray(res.x, float)
+
+
+def _run_adam(f: PoseLoss, x0: np.ndarray, steps: int, lr: float = 0.1) -> np.ndarray:
+    """Gradient iNeRF: Adam on the scaled 6-vector through the differentiable renderer."""
+    x = torch.tensor(x0, dtype=torch.float32, requires_grad=True)
+    opt = torch.optim.Adam([x], lr=lr)
+    best, best_x = np.inf, x0.copy()
+    for _ in range(steps):
+        opt.zero_grad()
+        loss = f.torch_loss(x)
+        loss.backward()
+        value = float(loss.detach())
+        f.n_evals += 1
+        f.trace.append(value)
+        if value < best:
+            best, best_x = value, x.detach().numpy().astype(float).copy()
+        opt.step()
+    return best_x
+
+
+def start_vectors(n_starts: int, rng: np.random.Generator) -> np.ndarray:
+    """The nominal start (zeros) and ``n_starts`` perturbed ones, scaled units, (1 + n, 6)."""
+    t = rng.normal(0.0, START_SIGMA_T_M / np.sqrt(3.0), size=(n_starts, 3)) / T_SCALE_M
+    r = rng.normal(0.0, np.radians(START_SIGMA_ROT_DEG), size=(n_starts, 3)) / R_SCALE_RAD
+    return np.vstack([np.zeros(6), np.hstack([t, r])])
+
+
+def reacquire(ensemble, captures: Sequence[Any], intr: Intrinsics, T_world_obj_nominal: np.ndarray,
+              loss: str = "ssd", optimisers: Sequence[str] = ("nelder-mead", "cobyla", "powell"),
+              n_starts: int = 5, multi: bool = True, seed: int = 0, max_evals: int | None = None,
+              adam_steps: int | None = None, work_res: int | None = None, n_samples: int | None = None,
+              max_pixels: int | None = None, model: str = "mean-field", progress: bool = False) -> Recovery:
+    """Recover the object pose from captures taken after a flip.
+
+    Args:
+        ensemble: the fitted :class:`~actnerf_lite.ensemble.NerfEnsemble` (object frame).
+        captures: list of ``(rgb (H,W,3) float/uint8, mask (H,W), T_world_cam (4,4))`` or workcell
+            ``Capture`` objects; all with the intrinsics ``intr``.
+        intr: the captures' camera.
+        T_world_obj_nominal: the believed/intended pose (start 0 of every optimiser).
+        loss: ``"ssd"`` or ``"l1crop"``.
+        optimisers: any of ``"nelder-mead"``, ``"cobyla"``, ``"powell"``, ``"adam"``.
+        n_starts: perturbed starts per scipy optimiser in addition to the nominal one.
+        multi: all captures (True) or only the first (the single-image variant).
+        max_evals: loss evaluations per scipy run (default 200, fast mode 60).
+        adam_steps: Adam iterations (default 100, fast mode 30).
+        work_res: captures are block-averaged to at most this many pixels per side (default 32).
+        max_pixels: pixels of each capture's crop used by the loss (seeded subset; default 256,
+            fast mode 128).
+        model: ``"mean-field"`` renders :func:`mean_field` (one member, M times cheaper) or
+            ``"ensemble"`` the mean of every member's render.
+    Returns:
+        :class:`Recovery`; ``runs`` holds every (optimiser, start) run.
+    """
+    T_nom = geo.check_finite_pose(T_world_obj_nominal, "T_world_obj_nominal")
+    if T_nom.shape != (4, 4):
+        raise ValueError(f"T_world_obj_nominal must be a single 4x4 pose, got {T_nom.shape}")
+    for name in optimisers:
+        if name not in OPTIMISERS:
+            raise ValueError(f"unknown optimiser {name!r}: choose from {', '.join(OPTIMISERS)}")
+    if not optimisers:
+        raise ValueError("give at least one optimiser")
+    if n_starts < 0:
+        raise ValueError(f"n_starts must be >= 0, got {n_starts}")
+    if captures is None or len(captures) == 0:
+        raise ValueError("reacquire needs at least one capture (rgb, mask, T_world_cam); got none")
+    used = list(captures) if multi else [captures[0]]
+    if model not in ("mean-field", "ensemble"):
+        raise ValueError(f"model must be 'mean-field' or 'ensemble', got {model!r}")
+    images, wintr = prepare_captures(used, intr, work_res or 32, max_pixels=max_pixels or fast_or(256, 128),
+                                     seed=seed)
+    renderer = mean_field(ensemble) if model == "mean-field" else ensemble
+    max_evals = max_evals or fast_or(200, 60)
+    adam_steps = adam_steps or fast_or(100, 30)
+    starts = start_vectors(n_starts, np.random.default_rng(seed))
+    t_all = time.perf_counter()
+    runs: list[RunResult] = []
+    jobs = [(name, k) for name in optimisers for k in (range(len(starts)) if name != "adam" else [0])]
+    for name, k in tqdm(jobs, desc="reacquire", disable=not progress, leave=False):
+        f = PoseLoss(renderer, images, wintr, T_nom, loss, n_samples)
+        t0 = time.perf_counter()
+        if name == "adam":
+            x = _run_adam(f, starts[k], adam_steps)
+        else:
+            x = _run_scipy(name, f, starts[k], max_evals)
+        T = pose_from_x(x, T_nom)
+        runs.append(RunResult(name, k, f.pose_loss(T), T, time.perf_counter() - t0, f.n_evals, f.trace))
+    best = min(runs, key=lambda r: r.loss)
+    return Recovery(best.T_world_obj, best.loss, runs, time.perf_counter() - t_all, multi, loss)
