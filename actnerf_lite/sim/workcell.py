@@ -460,7 +460,7 @@ class Workcell:
         return t
 
     # ----------------------------------------------------------------- reachability
-    def reachable(self, poses_world: np.ndarray, arm: str = "either", budget_s: float = 0.8) -> np.ndarray:
+    def reachable(self, poses_world: np.ndarray, arm: str = "either", budget_s: float = 0.3) -> np.ndarray:
         """Which camera poses (N, 4, 4) some arm (or the given one) can reach, collision-free.
 
         Looks poses up in a precomputed map over the view shell around the object (cached under
@@ -482,9 +482,11 @@ class Workcell:
             p[~gaze_ok] = np.nan
             sure = np.isfinite(p) & ((p == 0) | (p == 1))
             out |= valid & sure & (p == 1)
-            for i in np.flatnonzero(valid & ~sure & ~out):
+            todo = np.flatnonzero(valid & ~sure & ~out)
+            todo = todo[np.argsort(np.abs(np.nan_to_num(p[todo], nan=0.5) - 0.5))]  # most doubtful first
+            for i in todo:
                 if time.perf_counter() < deadline:
-                    out[i] = self._solve(a, P[i]).ok
+                    out[i] = self._solve(a, P[i], give_up_m=MAP_GIVE_UP_M).ok
                 else:
                     out[i] = np.isfinite(p[i]) and p[i] >= 0.5
         return out
