@@ -57,3 +57,15 @@ def test_bad_grasps_fail_clearly(wc):
     res = wc.flip(too_wide)
     assert not res.success and "gripper opening" in res.reason and res.seconds_sim == 0.0
     np.testing.assert_allclose(Truth(wc).object_pose(), before)  # nothing moved
+
+
+def test_second_flip_after_pose_recovery_turns_it_back():
+    w = Workcell("rubiks", seed=1, image_size=32)
+    truth = Truth(w)
+    assert w.flip().success
+    assert truth.object_up_axis()[2] < -0.97
+    w.set_believed_object_pose(truth.object_pose())  # stands in for pose recovery
+    res = w.flip()
+    assert res.success, res.reason
+    assert truth.object_up_axis()[2] > 0.97
+    w.close()

@@ -69,15 +69,17 @@ class Grasp:
         self.closing_axis_obj = axis / np.linalg.norm(axis)
 
 
-def default_grasp(obj) -> Grasp:
+def default_grasp(obj, T_world_obj: np.ndarray | None = None) -> Grasp:
     """Lateral grasp across the object's narrower horizontal side, at mid-height (raised on short
     objects so that the hand clears the table), the pads near the face at the end of the longer
     side where the mesh's centroid lies (the mug's body, not its handle): as deep as possible
     (up to 2.5 cm) where the object is at most ``FREE_WIDTH_M`` wide (curved sides: the open
-    fingers then slide on without pushing it), else 2.5 cm deep."""
+    fingers then slide on without pushing it), else 2.5 cm deep. With ``T_world_obj`` showing
+    the object upside down, "raised" is toward the object's -z."""
     ext = np.asarray(obj.extents, float)
     close_i, along_i = (0, 1) if ext[0] <= ext[1] else (1, 0)
-    z = max(0.0, MIN_GRASP_HEIGHT_M - ext[2] / 2)
+    up = -1.0 if T_world_obj is not None and np.asarray(T_world_obj)[2, 2] < 0 else 1.0
+    z = up * max(0.0, MIN_GRASP_HEIGHT_M - ext[2] / 2)
     sign = -1.0 if float(np.asarray(obj.mesh.centroid)[along_i]) < -0.002 else 1.0
     half = ext[along_i] / 2
     options = [(sign * max(0.0, half - d), _width_at(obj.mesh, along_i, close_i, sign * max(0.0, half - d), z))
@@ -334,7 +336,7 @@ class FlipPlanner:
         """Plan and execute one flip; evaluate it on the true state."""
         wc = self.wc
         t0, sim0 = time.perf_counter(), wc.data.time
-        plan = self.plan(grasp if grasp is not None else default_grasp(wc.obj))
+        plan = self.plan(grasp if grasp is not None else default_grasp(wc.obj, wc.believed_object_pose))
         if isinstance(plan, str):
             return FlipResult(False, plan, time.perf_counter() - t0, 0.0)
         truth = Truth(wc)
@@ -344,7 +346,7 @@ class FlipPlanner:
                 wc.run_joint_trajectory({other: PARK})
         if wc._fingers[arm] < MAX_OPENING_M / 2:
             wc.run_joint_trajectory({}, fingers={arm: MAX_OPENING_M / 2}, settle_s=0.2)
-        z0 = truth.object_pose()[2, 3]
+        z0, up0 = truth.object_pose()[2, 3], truth.object_up_axis()
         reason = ""
         for seg in plan.segments:
             if reason and seg.carry:
@@ -358,22 +360,23 @@ class FlipPlanner:
                 wc.run_joint_trajectory({}, fingers={arm: MAX_OPENING_M / 2}, settle_s=0.4)
         wc.step(0.5)
         mujoco.mj_forward(wc.model, wc.data)
-        success, why, rot, pos = evaluate_flip(truth, plan.T_world_obj_intended, wc.layout.table_top_z)
+        success, why, rot, pos = evaluate_flip(truth, plan.T_world_obj_intended, wc.layout.table_top_z, up0)
         return FlipResult(success and not reason, reason or why, time.perf_counter() - t0,
                           wc.data.time - sim0, rot, pos, arm, plan.T_world_obj_intended)
 
 
-def evaluate_flip(truth: Truth, T_intended: np.ndarray, table_z: float,
+def evaluate_flip(truth: Truth, T_intended: np.ndarray, table_z: float, up_before: np.ndarray,
                   tol_up_deg: float = 25.0, tol_pos_m: float = 0.05) -> tuple[bool, str, float, float]:
-    """(success, reason, rotation error deg, position error m) of the true final state."""
+    """(success, reason, rotation error deg, position error m) of the true final state: at rest,
+    the object's up-axis turned over (opposite to ``up_before``), on the table where intended."""
     T = truth.object_pose()
     rot, pos = geo.pose_error(T_intended, T)
     v = truth.object_velocity()
     if np.linalg.norm(v[:3]) > 0.05 or np.linalg.norm(v[3:]) > 0.5:
         return False, "the object is still moving after the release", rot, pos
-    if not truth.is_upside_down(tol_up_deg):
-        tilt = float(geo.angle_between_deg(T[:3, 2], [0.0, 0.0, -1.0]))
-        return False, f"not turned over: the up-axis is {tilt:.0f} deg from straight down", rot, pos
+    tilt = float(geo.angle_between_deg(T[:3, 2], -np.asarray(up_before, float)))
+    if tilt > tol_up_deg:
+        return False, f"not turned over: the up-axis is {tilt:.0f} deg from the flipped direction", rot, pos
     if abs(T[2, 3] - T_intended[2, 3]) > 0.015 or T[2, 3] < table_z:
         return False, f"not resting on its top face (centre {T[2, 3] - table_z:.3f} m above the table)", rot, pos
     if pos > tol_pos_m:
