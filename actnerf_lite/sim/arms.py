@@ -79,7 +79,7 @@ class ArmHandles:
         jid = [model.joint(f"{p}robot:panda0_joint{i}").id for i in range(1, 8)]
         fj = [model.joint(f"{p}robot:panda0_finger_joint{i}").id for i in (1, 2)]
         root = model.body(f"{p}panda0_link0").id
-        bodies = [b for b in range(model.nbody) if _has_ancestor(model, b, root)]
+        bodies = [b for b in range(model.nbody) if in_subtree(model, b, root)]
         fingers = {model.body(f"{p}panda0_leftfinger").id, model.body(f"{p}panda0_rightfinger").id}
         geoms = np.array([g for g in range(model.ngeom) if model.geom_bodyid[g] in bodies])
         return cls(
@@ -97,7 +97,8 @@ class ArmHandles:
         )
 
 
-def _has_ancestor(model: mujoco.MjModel, body: int, root: int) -> bool:
+def in_subtree(model: mujoco.MjModel, body: int, root: int) -> bool:
+    """Whether ``body`` is ``root`` or one of its descendants."""
     while body > 0:
         if body == root:
             return True

@@ -31,9 +31,8 @@ from actnerf_lite import geometry as geo  # noqa: E402
 from actnerf_lite.cameras import Intrinsics  # noqa: E402
 from actnerf_lite.sim.render import SceneRenderer, add_render_camera  # noqa: E402
 from actnerf_lite.sim.arms import (  # noqa: E402
-   FINGER_OPEN, PARK, POS_TOL_M, ROT_TOL_DEG, ArmHandles, ArmIK,
-                                   CollisionChecker, IKResult, PEAK_SPEED, ReachGrid, _has_ancestor,
-                                   interpolate_map, min_jerk_duration, min_jerk_path, seed_postures, site_pose)
+    FINGER_OPEN, PARK, PEAK_SPEED, POS_TOL_M, ROT_TOL_DEG, ArmHandles, ArmIK, CollisionChecker, IKResult,
+    ReachGrid, in_subtree, interpolate_map, min_jerk_duration, min_jerk_path, seed_postures, site_pose)
 
 ARM_NAMES: tuple[str, str] = ("left", "right")
 CAMERA_FOVY_DEG = 45.0
@@ -288,7 +287,7 @@ class Workcell:
         body = self.model.body("object").id
         self.object_body = body
         self.object_geoms = np.array([g for g in range(self.model.ngeom)
-                                      if _has_ancestor(self.model, int(self.model.geom_bodyid[g]), body)])
+                                      if in_subtree(self.model, int(self.model.geom_bodyid[g]), body)])
         jnt = self.model.body_jntadr[body]
         self._obj_qpos = int(self.model.jnt_qposadr[jnt])
         self._obj_dof = int(self.model.jnt_dofadr[jnt])
