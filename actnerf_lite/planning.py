@@ -69,7 +69,9 @@ class RobotState:
     ``T_world_obj``: the believed object pose; ``arm_cameras``: each arm's current camera-to-world
     pose; ``reachable``: camera-to-world poses (N, 4, 4) -> bool (N,) (some arm reaches it);
     ``arm_bases``: each arm's base position (decides the arm on a pose's side of the table; None:
-    the arm whose camera is nearest); ``flip_possible``: a grasp passed the threshold.
+    the arm whose camera is nearest); ``flip_possible``: a grasp passed the threshold;
+    ``verify``: an optional exact check of one pose (4, 4) -> bool (e.g. IK), applied to a
+    branch's refined candidates best first, when ``reachable`` is a fast approximation.
     """
 
     T_world_obj: np.ndarray
@@ -77,6 +79,7 @@ class RobotState:
     reachable: Callable[[np.ndarray], np.ndarray]
     arm_bases: dict[str, np.ndarray] | None = None
     flip_possible: bool = False
+    verify: Callable[[np.ndarray], bool] | None = None
 
     def __post_init__(self) -> None:
         self.T_world_obj = check_finite_pose(self.T_world_obj, "T_world_obj").copy()
@@ -86,16 +89,23 @@ class RobotState:
                             for a, T in self.arm_cameras.items()}
 
     @classmethod
-    def from_workcell(cls, workcell, flip_possible: bool = False, reach_budget_s: float = 0.3) -> "RobotState":
-        """The state of a :class:`actnerf_lite.sim.workcell.Workcell` (believed poses only);
-        ``reach_budget_s``: IK seconds per reachability query for poses its map cannot settle."""
+    def from_workcell(cls, workcell, flip_possible: bool = False, reach_budget_s: float = 0.0) -> "RobotState":
+        """The state of a :class:`actnerf_lite.sim.workcell.Workcell` (believed poses only).
+
+        Bulk queries use the workcell's reachability map (``reach_budget_s`` seconds of IK per
+        query for poses the map cannot settle; 0, the default, keeps the planner deterministic
+        and fast); the chosen pose of each branch is then verified by IK with either arm.
+        """
         from actnerf_lite.sim.workcell import ARM_NAMES
+
+        def verify(T: np.ndarray) -> bool:
+            return any(workcell.solve_ik(a, T).ok for a in ARM_NAMES)
 
         return cls(T_world_obj=workcell.believed_object_pose,
                    arm_cameras={a: workcell.camera_pose(a) for a in ARM_NAMES},
                    reachable=lambda P: np.asarray(workcell.reachable(P, budget_s=reach_budget_s), bool),
                    arm_bases={a: workcell.layout.base_pose(a)[:3, 3] for a in ARM_NAMES},
-                   flip_possible=flip_possible)
+                   flip_possible=flip_possible, verify=verify)
 
     @property
     def arms(self) -> list[str]:
@@ -332,47 +342,45 @@ def _lookat_pose(p: np.ndarray, centre: np.ndarray) -> np.ndarray:
     return look_at(centre + r * dirn, centre + du * right + dv * up)
 
 
-def refine_pattern(objective: BranchObjective, T_world: np.ndarray, reachable: Callable,
-                   points_obj: np.ndarray, r_bounds: tuple[float, float], iters: int,
+def refine_pattern(objective: BranchObjective, T_world: np.ndarray, start_losses: np.ndarray,
+                   reachable: Callable, points_obj: np.ndarray, r_bounds: tuple[float, float], iters: int,
                    steps: tuple[float, ...] = (np.radians(8.0), np.radians(8.0), 0.03, 0.01, 0.01),
-                   ) -> tuple[np.ndarray, float, list[float]]:
-    """Compass search from one candidate on (azimuth, elevation, distance, gaze shift right, up).
+                   ) -> tuple[np.ndarray, np.ndarray, list[list[float]]]:
+    """Compass search from each start pose (B, 4, 4) on (azimuth, elevation, distance of the eye,
+    gaze shift right, up), all starts in lockstep.
 
-    Each iteration scores the 10 neighbours (+-step along each parameter) in one batch and moves
-    to the best one that lowers the loss, stays reachable, in the shell and keeps the object off
-    the image border; with no such neighbour every step is halved. Returns the best pose, its
-    loss and the best loss after each iteration (the trace, starting with the start's loss).
+    Each iteration scores the 10 neighbours (+-step along each parameter) of every start in one
+    batch; a start moves to its best neighbour that lowers its loss, stays reachable and in the
+    shell ``r_bounds`` and keeps the object off the image border, else halves its steps.
+    Returns the poses (B, 4, 4), their losses (B,) and per start the best loss after each
+    iteration (the trace, beginning with ``start_losses``).
     """
     centre = objective.state.T_world_obj[:3, 3]
-    p = _lookat_params(T_world, centre)
-    best_T = T_world
-    best_L = float(objective(T_world)[0][0])
-    trace = [best_L]
-    step = np.asarray(steps, float).copy()
+    T0 = np.asarray(T_world).reshape(-1, 4, 4)
+    B = len(T0)
+    p = np.stack([_lookat_params(T, centre) for T in T0])
+    best_T, best_L = T0.copy(), np.asarray(start_losses, float).copy()
+    traces = [[float(x)] for x in best_L]
+    step = np.tile(np.asarray(steps, float), (B, 1))
+    eye = np.eye(5)
     for _ in range(iters):
-        cand = np.repeat(p[None], 10, 0)
-        for j in range(5):
-            cand[2 * j, j] += step[j]
-            cand[2 * j + 1, j] -= step[j]
-        cand[:, 1] = np.clip(cand[:, 1], -np.radians(89.0), np.radians(89.0))
-        cand[:, 2] = np.clip(cand[:, 2], *r_bounds)
-        poses = np.stack([_lookat_pose(c, centre) for c in cand])
-        L = objective(poses)[0]
-        moved = False
-        for i in np.argsort(L):
-            if L[i] >= best_L - 1e-12:
-                break
-            if not in_frame(objective.obj_poses(poses[i]), points_obj, objective.intr,
-                            objective.cfg.border_margin)[0]:
-                continue
-            if not np.asarray(reachable(poses[i:i + 1]), bool).reshape(-1)[0]:
-                continue
-            p, best_T, best_L, moved = cand[i], poses[i], float(L[i]), True
-            break
-        if not moved:
-            step *= 0.5
-        trace.append(best_L)
-    return best_T, best_L, trace
+        cand = p[:, None, :] + np.concatenate([eye, -eye])[None] * step[:, None, :]  # (B, 10, 5)
+        cand[..., 1] = np.clip(cand[..., 1], -np.radians(89.0), np.radians(89.0))
+        cand[..., 2] = np.clip(cand[..., 2], *r_bounds)
+        poses = np.stack([_lookat_pose(c, centre) for c in cand.reshape(-1, 5)])
+        L = objective(poses)[0].reshape(B, 10)
+        ok = (np.asarray(reachable(poses), bool).reshape(B, 10)
+              & in_frame(objective.obj_poses(poses), points_obj, objective.intr,
+                         objective.cfg.border_margin).reshape(B, 10))
+        L_ok = np.where(ok, L, np.inf)
+        j = L_ok.argmin(1)
+        for b in range(B):
+            if L_ok[b, j[b]] < best_L[b] - 1e-12:
+                p[b], best_T[b], best_L[b] = cand[b, j[b]], poses[b * 10 + j[b]], L_ok[b, j[b]]
+            else:
+                step[b] *= 0.5
+            traces[b].append(float(best_L[b]))
+    return best_T, best_L, traces
 
 
 def _skew(w: torch.Tensor) -> torch.Tensor:
@@ -473,11 +481,9 @@ def plan_branch(objective: BranchObjective, name: str, T_world: np.ndarray, coun
         refined, refined_L, traces = refine_gradient(objective, starts, state.check_reachable, points_obj,
                                                      (cfg.shell[0] * r0, cfg.shell[1] * r0), cfg.grad_steps, cfg.grad_patience, cfg.grad_lr)
     elif cfg.refine == "pattern":
-        out = [refine_pattern(objective, T, state.check_reachable, points_obj,
-                              (cfg.shell[0] * r0, cfg.shell[1] * r0), cfg.refine_iters) for T in starts]
-        refined = np.stack([o[0] for o in out])
-        refined_L = np.array([o[1] for o in out])
-        traces = [o[2] for o in out]
+        refined, refined_L, traces = refine_pattern(objective, starts, L[diverse], state.check_reachable,
+                                                    points_obj, (cfg.shell[0] * r0, cfg.shell[1] * r0),
+                                                    cfg.refine_iters)
     elif cfg.refine == "none":
         refined, refined_L, traces = starts, L[diverse], [[float(x)] for x in L[diverse]]
     else:
@@ -486,7 +492,7 @@ def plan_branch(objective: BranchObjective, name: str, T_world: np.ndarray, coun
     worse = refined_L > L[diverse]
     refined = np.where(worse[:, None, None], starts, refined)
     refined_L = np.where(worse, L[diverse], refined_L)
-    b = int(np.argmin(refined_L))
+    b = _first_verified(state, refined, refined_L, name)
     T_best = refined[b]
     Lb, Ub, Gb = (float(x[0]) for x in objective(T_best))
     arm = state.arm_for(T_best)[0]
@@ -494,6 +500,18 @@ def plan_branch(objective: BranchObjective, name: str, T_world: np.ndarray, coun
     return BranchResult(name, objective.obj_poses(T_best)[0], T_best, arm, Ub, Gb, Lb, counts,
                         objective.obj_poses(T_world), T_world, U, L, diverse, L[diverse].copy(),
                         refined_L.copy(), traces, refined)
+
+
+def _first_verified(state: RobotState, poses: np.ndarray, losses: np.ndarray, branch: str) -> int:
+    """Index of the lowest-loss pose that passes ``state.verify`` (all pass without one)."""
+    order = np.argsort(losses)
+    if state.verify is None:
+        return int(order[0])
+    for i in order:
+        if state.verify(poses[i]):
+            return int(i)
+    raise ValueError(f"{branch} branch: none of the {len(poses)} refined candidates passed the exact "
+                     "reachability check (the reachability map and IK disagree on all of them)")
 
 
 def next_action(ensemble, robot_state: RobotState, intr: Intrinsics | None = None,
@@ -559,8 +577,11 @@ def next_action(ensemble, robot_state: RobotState, intr: Intrinsics | None = Non
         # the flipped object occupies other points of the (fixed) world; in-frame test in its frame
         keep_f = in_frame(flip.obj_poses(T_world), points, score_intr, cfg.border_margin)
         if keep_f.any():
-            branches["flip"] = plan_branch(flip, "flip", T_world[keep_f], dict(counts, in_frame=int(keep_f.sum())),
-                                           points, r0)
+            try:
+                branches["flip"] = plan_branch(flip, "flip", T_world[keep_f],
+                                               dict(counts, in_frame=int(keep_f.sum())), points, r0)
+            except ValueError as err:
+                notes.append(str(err))
         else:
             notes.append("flip branch: every candidate puts the flipped object at the border")
     elif allow_flip:

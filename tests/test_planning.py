@@ -133,6 +133,18 @@ def test_flip_branch_only_when_possible_and_worth_it(run):
     np.testing.assert_allclose(free.T_obj_cam, geo.invert(free.T_world_obj_after) @ free.T_world_cam, atol=1e-9)
 
 
+def test_exact_verification_picks_the_best_verified_pose(run):
+    kw = dict(seed=0, dataset=run.dataset, config=config(refine="none"))
+    free = pl.next_action(run.ensemble, fake_state(), INTR, **kw)
+    state = fake_state()
+    state.verify = lambda T: not np.allclose(T, free.T_world_cam)  # the unverified best is rejected
+    a = pl.next_action(run.ensemble, state, INTR, **kw)
+    assert not np.allclose(a.T_world_cam, free.T_world_cam) and a.L >= free.L
+    state.verify = lambda T: False
+    with pytest.raises(ValueError, match="exact reachability check"):
+        pl.next_action(run.ensemble, state, INTR, **kw)
+
+
 def test_gradient_refinement_runs_and_keeps_reachability(run):
     a = pl.next_action(run.ensemble, fake_state(), INTR, seed=0, dataset=run.dataset,
                        config=config(refine="gradient", grad_steps=4, grad_patience=2))
@@ -192,9 +204,10 @@ def test_state_from_workcell():
     try:
         state = pl.RobotState.from_workcell(wc)
         c = wc.believed_object_pose[:3, 3]
-        P = geo.look_at(c + np.array([[-0.25, 0.0, 0.2], [0.0, 0.0, -0.5]]), c)
+        P = geo.look_at(c + np.array([[-0.2, 0.1, 0.25], [0.0, 0.0, -0.5]]), c)
         ok = state.check_reachable(P)
         assert ok.tolist() == [True, False]  # the second is under the table
+        assert state.verify(P[0])  # exact IK agrees with the map here
         assert state.arm_for(P[:1]) == ["left"]
         np.testing.assert_allclose(state.arm_cameras["left"], wc.camera_pose("left"))
     finally:
