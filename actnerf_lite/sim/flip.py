@@ -26,7 +26,7 @@ import numpy as np
 from scipy.spatial.transform import Rotation
 
 from actnerf_lite import geometry as geo
-from actnerf_lite.sim.arms import HOME, PARK, PEAK_SPEED, POS_TOL_M, ROT_TOL_DEG, ArmIK
+from actnerf_lite.sim.arms import PARK, PEAK_SPEED, POS_TOL_M, ROT_TOL_DEG, ArmIK
 from actnerf_lite.sim.truth import Truth
 
 #: The Panda's fingers open 4 cm each.
@@ -274,37 +274,22 @@ class FlipPlanner:
         i_roll, i_place = n_lift, n_lift + n_roll
         i_out = i_place + n_place
         approach_q = qb[::-1]
+        via_in = wc.via_postures(arm, wc._commanded[arm], approach_q[0], T_wo)
+        via_out = wc.via_postures(arm, qf[-1], PARK, T_int)
+        if via_in is None or via_out is None:
+            return f"{arm}: no collision-free joint path {'to the approach' if via_in is None else 'back to park'}"
         segments = [
-            Segment("approach", np.vstack(self._connect(arm, wc._commanded[arm], approach_q[0], T_wo)
-                                          + [approach_q, q_grasp[None]])),
+            Segment("approach", np.vstack(via_in + [approach_q, q_grasp[None]])),
             Segment("close", q_grasp[None], CARRY_SPEED, fingers=0.0),
             Segment("lift", qf[:i_roll], CARRY_SPEED, carry=True),
             Segment("roll", qf[i_roll:i_place], CARRY_SPEED, carry=True),
             Segment("place", qf[i_place:i_out], CARRY_SPEED, fingers=MAX_OPENING_M / 2, carry=True),
-            Segment("retreat", np.vstack([qf[i_out:]] + self._connect(arm, qf[-1], PARK, T_int) + [PARK[None]])),
+            Segment("retreat", np.vstack([qf[i_out:]] + via_out + [PARK[None]])),
         ]
         reason = self._check_collisions(arm, segments, T_go, T_wo, T_int)
         if reason:
             return f"{arm}: {reason}"
         return FlipPlan(arm, approach, segments, T_int, max(wb, wf))
-
-    def _connect(self, arm: str, q_from: np.ndarray, q_to: np.ndarray, T_obj: np.ndarray) -> list[np.ndarray]:
-        """Via postures (each (1, 7)) for a collision-free joint path q_from -> q_to: none, or
-        through a raised home posture turned toward the goal, with the wrist set first or last."""
-        high_from, high_to = HOME.copy(), HOME.copy()
-        high_from[0], high_to[0] = q_from[0], q_to[0]
-        wrist_to = high_to.copy()
-        wrist_to[4:] = q_to[4:]
-        wrist_from = high_from.copy()
-        wrist_from[4:] = q_from[4:]
-        options = [[], [high_to], [high_from, high_to], [wrist_from, high_from, high_to, wrist_to],
-                   [high_to, wrist_to], [wrist_from, high_from, high_to]]
-        for vias in options:
-            path = [q_from] + vias + [q_to]
-            if all(not self.wc._collisions(arm, a + (b - a) * u, T_obj=T_obj)
-                   for a, b in zip(path[:-1], path[1:]) for u in np.linspace(0.1, 1.0, 10)):
-                return [v[None] for v in vias]
-        return [high_to[None]]  # let the full check report the collision
 
     def _check_collisions(self, arm: str, segments: list[Segment], T_go: np.ndarray,
                           T_wo: np.ndarray, T_int: np.ndarray) -> str:

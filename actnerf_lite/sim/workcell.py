@@ -31,7 +31,7 @@ from actnerf_lite import geometry as geo  # noqa: E402
 from actnerf_lite.cameras import Intrinsics  # noqa: E402
 from actnerf_lite.sim.render import SceneRenderer, add_render_camera  # noqa: E402
 from actnerf_lite.sim.arms import (  # noqa: E402
-    FINGER_OPEN, PARK, PEAK_SPEED, POS_TOL_M, ROT_TOL_DEG, ArmHandles, ArmIK, CollisionChecker, IKResult,
+    FINGER_OPEN, HOME, PARK, PEAK_SPEED, POS_TOL_M, ROT_TOL_DEG, ArmHandles, ArmIK, CollisionChecker, IKResult,
     ReachGrid, in_subtree, interpolate_map, min_jerk_duration, min_jerk_path, seed_postures, site_pose)
 
 ARM_NAMES: tuple[str, str] = ("left", "right")
@@ -441,6 +441,25 @@ class Workcell:
         """Penetrating contacts of ``arm`` at ``q`` (pairs within ``allow`` ignored)."""
         return self._collide.contacts(self._qpos_with(arm, q, T_obj), self.arms[arm].geoms, allow)
 
+    def via_postures(self, arm: str, q_from: np.ndarray, q_to: np.ndarray,
+                     T_obj: np.ndarray | None = None) -> list[np.ndarray] | None:
+        """Via postures (each (1, 7)) for a collision-free joint path ``q_from -> q_to`` of ``arm``
+        (other arm parked, object at ``T_obj``, default its believed pose): none, or through a
+        raised home posture turned toward the start/goal, with the wrist set first or last.
+        None when no option is collision-free (10 checks per straight stretch)."""
+        high_from, high_to = HOME.copy(), HOME.copy()
+        high_from[0], high_to[0] = q_from[0], q_to[0]
+        wrist_to, wrist_from = high_to.copy(), high_from.copy()
+        wrist_to[4:], wrist_from[4:] = q_to[4:], q_from[4:]
+        options = [[], [high_to], [high_from, high_to], [wrist_from, high_from, high_to, wrist_to],
+                   [high_to, wrist_to], [wrist_from, high_from, high_to]]
+        for vias in options:
+            path = [q_from] + vias + [q_to]
+            if all(not self._collisions(arm, a + (b - a) * u, T_obj=T_obj)
+                   for a, b in zip(path[:-1], path[1:]) for u in np.linspace(0.1, 1.0, 10)):
+                return [v[None] for v in vias]
+        return None
+
     def _choose(self, arms: list[str], T: np.ndarray, roll_free: bool = True) -> IKResult:
         """Solve for each arm: the one that reaches, else (both reach) the cheaper, i.e. the shorter
         execution time (its own trajectory plus parking the other arm if that one is out)."""
@@ -552,11 +571,15 @@ class Workcell:
             return MoveResult(False, res.arm, res.reason, None, res, 0.0, time.perf_counter() - t0)
         if roll_free:
             res = self._prefer_requested_roll(res, T)
+        vias = self.via_postures(res.arm, self._commanded[res.arm], res.q)
+        if vias is None:
+            return MoveResult(False, res.arm, "no collision-free joint path to the pose (direct or via a "
+                              "raised posture)", None, res, 0.0, time.perf_counter() - t0)
         sim0 = self.data.time
         for other in ARM_NAMES:
             if other != res.arm and not np.allclose(self._commanded[other], PARK):
                 self.run_joint_trajectory({other: PARK})
-        self.run_joint_trajectory({res.arm: res.q})
+        self.run_joint_trajectory({res.arm: np.vstack(vias + [res.q[None]])})
         self.active_arm = res.arm
         return MoveResult(True, res.arm, "ok", self.camera_pose(res.arm), res, self.data.time - sim0,
                           time.perf_counter() - t0)
