@@ -61,7 +61,12 @@ def emit(result: dict, as_json: bool) -> None:
 
 
 def main(argv: list[str] | None = None) -> int:
-    ensure_mujoco_gl()
+    try:
+        ensure_mujoco_gl()
+    except ValueError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+    from actnerf_lite.sim.render import GLBackendError  # imports mujoco: after the check above
     parser = build_parser()
     args = parser.parse_args(argv)
     if args.command is None:
@@ -69,7 +74,7 @@ def main(argv: list[str] | None = None) -> int:
         return 1
     try:
         result = args._module.run(args)
-    except (UserError, ValueError, FileNotFoundError, KeyError) as exc:
+    except (UserError, ValueError, FileNotFoundError, KeyError, GLBackendError) as exc:
         msg = exc.args[0] if isinstance(exc, KeyError) and exc.args else exc
         print(f"error: {msg}", file=sys.stderr)
         return 2

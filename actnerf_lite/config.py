@@ -42,6 +42,15 @@ def seed_everything(seed: int) -> np.random.Generator:
     return np.random.default_rng(seed)
 
 
+#: The values of MUJOCO_GL that MuJoCo accepts.
+MUJOCO_GL_BACKENDS = ("egl", "osmesa", "glfw", "cgl", "wgl", "disable", "disabled", "off", "false", "0")
+
+
 def ensure_mujoco_gl() -> None:
-    """Default ``MUJOCO_GL`` to ``egl`` (headless) unless the user chose a backend."""
+    """Default ``MUJOCO_GL`` to ``egl`` (headless) unless the user chose a backend; reject a value
+    MuJoCo would fail on at import with a message that says what to set."""
     os.environ.setdefault("MUJOCO_GL", "egl")
+    value = os.environ["MUJOCO_GL"].strip().lower()
+    if value not in MUJOCO_GL_BACKENDS:
+        raise ValueError(f"MUJOCO_GL={os.environ['MUJOCO_GL']!r} is not a MuJoCo rendering backend; "
+                         "set MUJOCO_GL=egl for headless rendering (the kit's default)")

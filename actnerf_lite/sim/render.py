@@ -32,6 +32,10 @@ _NO_GL_HELP = (
 )
 
 
+class GLBackendError(RuntimeError):
+    """No OpenGL backend could render offscreen (see the message for what to install or set)."""
+
+
 @dataclass
 class Frame:
     """One rendered view. ``depth`` is MuJoCo's z-depth in metres (distance along the camera axis;
@@ -66,7 +70,7 @@ class SceneRenderer:
         try:
             self._renderer = mujoco.Renderer(model, height, width)
         except Exception as err:  # noqa: BLE001 - any backend failure means the same thing here
-            raise RuntimeError(_NO_GL_HELP.format(err=f"{type(err).__name__}: {err}")) from err
+            raise GLBackendError(_NO_GL_HELP.format(err=f"{type(err).__name__}: {err}")) from err
         self.height, self.width = height, width
 
     def set_camera(self, data: mujoco.MjData, T_world_cam: np.ndarray, fovy_deg: float) -> None:
