@@ -38,6 +38,7 @@ from scipy.spatial import cKDTree
 from actnerf_lite import geometry as geo
 from actnerf_lite.cameras import Intrinsics, rays_from_poses
 from actnerf_lite.config import fast_or
+from actnerf_lite.pose_recovery import torch_threads
 
 #: Pruning rules of the authors' code.
 HEIGHT_TOL_FRAC = 0.1
@@ -276,7 +277,7 @@ def reference_height(mid: float, height: float) -> float:
 
 def best_grasp(ensemble, obj_height: float | None = None, intr: Intrinsics | None = None,
                threshold: float = DEFAULT_THRESHOLD, n_views: int | None = None,
-               n_angles: int | None = None) -> GraspResult:
+               n_angles: int | None = None, threads: int | None = 1) -> GraspResult:
     """Generate, measure, prune and score lateral grasps on a (partial) ensemble.
 
     Args:
@@ -285,19 +286,21 @@ def best_grasp(ensemble, obj_height: float | None = None, intr: Intrinsics | Non
             None estimates mid-height and height from the model's point cloud.
         intr: camera of the point-cloud renders (default 48 px, fast 32).
         threshold: ``flip_possible`` when the best ``G_s`` reaches it.
+        threads: torch threads while rendering (restored after; see ``pose_recovery.reacquire``).
     """
     if obj_height is not None and not (np.isfinite(obj_height) and obj_height > 0):
         raise ValueError(f"obj_height must be a positive number of metres or None, got {obj_height}")
     if not np.isfinite(threshold):
         raise ValueError(f"threshold must be finite, got {threshold}")
-    if obj_height is None:
-        mid, height = model_point_cloud(ensemble, 0.0, intr, n_views).height_estimate()
-    else:
-        mid, height = 0.0, float(obj_height)
-    z_ref = reference_height(mid, height)
-    cloud = model_point_cloud(ensemble, z_ref, intr, n_views)
-    cands = generate_candidates(cloud, z_ref, height, n_angles)
-    measure_patches(ensemble, cands)
+    with torch_threads(threads):
+        if obj_height is None:
+            mid, height = model_point_cloud(ensemble, 0.0, intr, n_views).height_estimate()
+        else:
+            mid, height = 0.0, float(obj_height)
+        z_ref = reference_height(mid, height)
+        cloud = model_point_cloud(ensemble, z_ref, intr, n_views)
+        cands = generate_candidates(cloud, z_ref, height, n_angles)
+        measure_patches(ensemble, cands)
     kept, pruned = prune(cands, height)
     counts: dict[str, int] = {}
     for _, why in pruned:

@@ -23,11 +23,15 @@ the same 6 parameters, differentiating through :meth:`NerfEnsemble.render_rays`,
 pose only (as iNeRF). ``multi=False`` is the single-image variant: the first capture only.
 
 Cost: renders are cheap by construction: captures are block-averaged to at most ``work_res`` px
-(default 32), and only the pixels of each capture's crop are rendered, with few samples per ray.
+(default 64), only a fixed seeded subset of each capture's crop is rendered (``max_pixels``,
+default 256), with 32 samples per ray, by a one-member mean-field copy of the ensemble
+(:func:`mean_field`), on one torch thread: about 10 ms per 4-image evaluation on a busy 2-core
+machine.
 """
 from __future__ import annotations
 
 import time
+from contextlib import contextmanager
 from dataclasses import dataclass, field
 from typing import Any, Sequence
 
@@ -202,7 +206,7 @@ class PoseLoss:
             raise ValueError(f"unknown loss {loss!r}: choose one of {', '.join(LOSSES)}")
         self.ensemble, self.images, self.intr, self.loss_name = ensemble, images, intr, loss
         self.T_nominal = np.asarray(T_nominal, float)
-        self.n_samples = n_samples or fast_or(32, 24)
+        self.n_samples = n_samples or 32
         self.device = ensemble.device
         self.T_wc = torch.as_tensor(np.stack([im.T_world_cam for im in images]), dtype=torch.float32)
         self.target = torch.cat([im.target for im in images]).to(self.device)
@@ -319,11 +323,32 @@ def start_vectors(n_starts: int, rng: np.random.Generator) -> np.ndarray:
     return np.vstack([np.zeros(6), np.hstack([t, r])])
 
 
+def _one_run(renderer, images, wintr, T_nom, loss, n_samples, name, x0, k, max_evals, adam_steps) -> RunResult:
+    f = PoseLoss(renderer, images, wintr, T_nom, loss, n_samples)
+    t0 = time.perf_counter()
+    x = _run_adam(f, x0, adam_steps) if name == "adam" else _run_scipy(name, f, x0, max_evals)
+    T = pose_from_x(x, T_nom)
+    return RunResult(name, k, f.pose_loss(T), T, time.perf_counter() - t0, f.n_evals, f.trace)
+
+
+@contextmanager
+def torch_threads(n: int | None):
+    """Temporarily set torch's intra-op thread count (None: leave it)."""
+    old = torch.get_num_threads()
+    if n:
+        torch.set_num_threads(n)
+    try:
+        yield
+    finally:
+        torch.set_num_threads(old)
+
+
 def reacquire(ensemble, captures: Sequence[Any], intr: Intrinsics, T_world_obj_nominal: np.ndarray,
               loss: str = "ssd", optimisers: Sequence[str] = ("nelder-mead", "cobyla", "powell"),
               n_starts: int = 5, multi: bool = True, seed: int = 0, max_evals: int | None = None,
               adam_steps: int | None = None, work_res: int | None = None, n_samples: int | None = None,
-              max_pixels: int | None = None, model: str = "mean-field", progress: bool = False) -> Recovery:
+              max_pixels: int | None = None, model: str = "mean-field", threads: int | None = 1,
+              progress: bool = False) -> Recovery:
     """Recover the object pose from captures taken after a flip.
 
     Args:
@@ -336,13 +361,14 @@ def reacquire(ensemble, captures: Sequence[Any], intr: Intrinsics, T_world_obj_n
         optimisers: any of ``"nelder-mead"``, ``"cobyla"``, ``"powell"``, ``"adam"``.
         n_starts: perturbed starts per scipy optimiser in addition to the nominal one.
         multi: all captures (True) or only the first (the single-image variant).
-        max_evals: loss evaluations per scipy run (default 200, fast mode 60).
+        max_evals: loss evaluations per scipy run (default 150, fast mode 60).
         adam_steps: Adam iterations (default 100, fast mode 30).
-        work_res: captures are block-averaged to at most this many pixels per side (default 32).
-        max_pixels: pixels of each capture's crop used by the loss (seeded subset; default 256,
-            fast mode 128).
+        work_res: captures are block-averaged to at most this many pixels per side (default 64).
+        max_pixels: pixels of each capture's crop used by the loss (a seeded subset; default 256).
         model: ``"mean-field"`` renders :func:`mean_field` (one member, M times cheaper) or
             ``"ensemble"`` the mean of every member's render.
+        threads: torch threads while optimising (restored after). One thread: the renders are
+            small kernels, and on a busy 2-core machine two threads made them ~10x slower.
     Returns:
         :class:`Recovery`; ``runs`` holds every (optimiser, start) run.
     """
@@ -361,23 +387,15 @@ def reacquire(ensemble, captures: Sequence[Any], intr: Intrinsics, T_world_obj_n
     used = list(captures) if multi else [captures[0]]
     if model not in ("mean-field", "ensemble"):
         raise ValueError(f"model must be 'mean-field' or 'ensemble', got {model!r}")
-    images, wintr = prepare_captures(used, intr, work_res or 32, max_pixels=max_pixels or fast_or(256, 128),
-                                     seed=seed)
+    images, wintr = prepare_captures(used, intr, work_res or 64, max_pixels=max_pixels or 256, seed=seed)
     renderer = mean_field(ensemble) if model == "mean-field" else ensemble
-    max_evals = max_evals or fast_or(200, 60)
+    max_evals = max_evals or fast_or(150, 60)
     adam_steps = adam_steps or fast_or(100, 30)
     starts = start_vectors(n_starts, np.random.default_rng(seed))
     t_all = time.perf_counter()
-    runs: list[RunResult] = []
     jobs = [(name, k) for name in optimisers for k in (range(len(starts)) if name != "adam" else [0])]
-    for name, k in tqdm(jobs, desc="reacquire", disable=not progress, leave=False):
-        f = PoseLoss(renderer, images, wintr, T_nom, loss, n_samples)
-        t0 = time.perf_counter()
-        if name == "adam":
-            x = _run_adam(f, starts[k], adam_steps)
-        else:
-            x = _run_scipy(name, f, starts[k], max_evals)
-        T = pose_from_x(x, T_nom)
-        runs.append(RunResult(name, k, f.pose_loss(T), T, time.perf_counter() - t0, f.n_evals, f.trace))
+    with torch_threads(threads):
+        runs = [_one_run(renderer, images, wintr, T_nom, loss, n_samples, name, starts[k], k, max_evals, adam_steps)
+                for name, k in tqdm(jobs, desc="reacquire", disable=not progress, leave=False)]
     best = min(runs, key=lambda r: r.loss)
     return Recovery(best.T_world_obj, best.loss, runs, time.perf_counter() - t_all, multi, loss)

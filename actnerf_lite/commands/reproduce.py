@@ -1,0 +1,35 @@
+"""``python -m actnerf_lite reproduce TABLE``: re-run one of the paper's tables (see
+:mod:`actnerf_lite.experiments`), writing ``TABLE.md`` and ``TABLE.csv`` into ``--out``."""
+from __future__ import annotations
+
+import argparse
+import os
+
+from actnerf_lite.experiments import TABLES
+
+HELP = "reproduce a table of the paper (" + ", ".join(TABLES) + "), writing Markdown and CSV"
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("table", choices=sorted(TABLES), help="; ".join(f"{k}: {v[1]}" for k, v in TABLES.items()))
+    parser.add_argument("--fast", action="store_true", help="small smoke version (same as ACTNERF_FAST=1)")
+    parser.add_argument("--objects", nargs="+", default=None, metavar="NAME",
+                        help="objects to use (default: all five; fast: cheezit)")
+    parser.add_argument("--out", default="results", help="output folder (default: results)")
+    parser.add_argument("--cases", type=int, default=None, help="cases per object (default 30; fast 3)")
+    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--json", action="store_true", help="print the result as one JSON object")
+
+
+def run(args: argparse.Namespace) -> dict:
+    if args.fast:
+        os.environ["ACTNERF_FAST"] = "1"
+    fn, _ = TABLES[args.table]
+    result = fn(objects=tuple(args.objects) if args.objects else None, n_cases=args.cases,
+                out_dir=args.out, seed=args.seed)
+    if not getattr(args, "json", False):
+        for key in ("rows", "per_object"):
+            result.pop(key, None)
+        with open(result["markdown"]) as fh:
+            print(fh.read())
+    return result

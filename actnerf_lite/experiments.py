@@ -1,0 +1,214 @@
+"""Reproductions of the paper's tables: a small registry, ``TABLES[name](**options) -> dict``.
+
+``python -m actnerf_lite reproduce <name>`` runs one of them (``commands/reproduce.py``). Each table
+function writes ``<name>.md`` and ``<name>.csv`` into ``out_dir`` and returns a summary dict.
+
+Table III (pose re-acquisition, :func:`table3`): per object, a well-fitted ensemble (ground-truth
+views over the whole sphere, :func:`actnerf_lite.training.fit_object`), then ``n_cases`` seeded
+post-flip pose errors drawn like the workcell's flips produce them (yaw error uniform in +-15 deg,
+horizontal position error of 2 mm to 1 cm, the object resting on its face), 4 ground-truth
+captures of the object at its true pose from 4 known cameras, and a recovery from the nominal pose
+with every optimiser, single- and multi-image. Success: tight < 2 deg and < 0.5 cm, loose < 5 deg
+and < 1 cm.
+"""
+from __future__ import annotations
+
+import csv
+import time
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Callable
+
+import numpy as np
+from scipy.spatial.transform import Rotation
+from tqdm.auto import tqdm
+
+from actnerf_lite import geometry as geo
+from actnerf_lite.cameras import Intrinsics
+from actnerf_lite.config import fast_or
+from actnerf_lite.objects import OBJECT_NAMES
+from actnerf_lite.pose_recovery import reacquire, torch_threads
+
+TIGHT = (2.0, 0.005)  # degrees, metres
+LOOSE = (5.0, 0.010)
+SCIPY_OPTIMISERS = ("nelder-mead", "cobyla", "powell")
+#: Paper's Table III, (tight %, loose %) per (row, multi-image).
+PAPER_TABLE3: dict[tuple[str, bool], tuple[float, float]] = {
+    ("nelder-mead", False): (17.9, 30.8), ("nelder-mead", True): (33.3, 59.0),
+    ("cobyla", False): (5.1, 7.7), ("cobyla", True): (23.1, 51.3),
+    ("powell", False): (51.3, 56.4), ("powell", True): (61.5, 64.1),
+    ("combined", False): (51.3, 61.5), ("combined", True): (69.2, 82.1),
+}
+ROW_NAMES = {"nelder-mead": "Nelder-Mead", "cobyla": "COBYLA", "powell": "Powell",
+             "combined": "Combined", "adam": "Adam (iNeRF)"}
+TABLE_ROWS = ("nelder-mead", "cobyla", "powell", "combined", "adam")
+TABLE_ROOT_Z = 0.40  # table top of the workcell (world frame)
+#: The recovery captures: 64 px (at 32 px a 5 deg turn of the small objects is under a pixel).
+CAPTURE_INTR = Intrinsics(64, 64, 45.0)
+
+
+@dataclass
+class PoseCase:
+    """One post-flip situation: the intended pose, the true one, and the known cameras."""
+
+    T_nominal: np.ndarray
+    T_true: np.ndarray
+    T_world_cams: np.ndarray  # (K, 4, 4)
+
+    @property
+    def error(self) -> tuple[float, float]:
+        return geo.pose_error(self.T_nominal, self.T_true)
+
+
+def recovery_cameras(center: np.ndarray, radius: float, n: int = 4, elev_deg: float = 35.0,
+                     azimuth0_deg: float = 20.0) -> np.ndarray:
+    """``n`` cameras evenly around ``center`` at one elevation, looking at it (K, 4, 4)."""
+    az = np.radians(azimuth0_deg + 360.0 * np.arange(n) / n)
+    e = np.radians(elev_deg)
+    eyes = center + radius * np.stack([np.cos(az) * np.cos(e), np.sin(az) * np.cos(e), np.full(n, np.sin(e))], 1)
+    return geo.look_at(eyes, center)
+
+
+def post_flip_cases(obj, n: int, seed: int, max_yaw_deg: float = 15.0,
+                    pos_range_m: tuple[float, float] = (0.002, 0.010), n_cameras: int = 4) -> list[PoseCase]:
+    """``n`` seeded post-flip errors: the intended pose is upside down on the table (flipped about
+    x), the true one turned by a yaw in +-``max_yaw_deg`` and shifted horizontally."""
+    rng = np.random.default_rng(seed)
+    T_nom = geo.flip_transform("x")
+    T_nom[2, 3] = TABLE_ROOT_Z + obj.height / 2
+    cams = recovery_cameras(T_nom[:3, 3], obj.view_radius, n_cameras)
+    cases = []
+    for _ in range(n):
+        yaw = rng.uniform(-max_yaw_deg, max_yaw_deg)
+        ang = rng.uniform(0, 2 * np.pi)
+        shift = rng.uniform(*pos_range_m) * np.array([np.cos(ang), np.sin(ang), 0.0])
+        R = Rotation.from_euler("z", yaw, degrees=True).as_matrix() @ T_nom[:3, :3]
+        cases.append(PoseCase(T_nom.copy(), geo.make_pose(R, T_nom[:3, 3] + shift), cams))
+    return cases
+
+
+def render_captures(renderer, T_world_obj: np.ndarray, T_world_cams: np.ndarray) -> list[tuple]:
+    """Ground-truth captures ``(rgb, mask, T_world_cam)`` of the object at ``T_world_obj``."""
+    views = renderer.render(geo.invert(T_world_obj)[None] @ T_world_cams)
+    return [(views.rgb[k], views.mask[k], T_world_cams[k]) for k in range(len(T_world_cams))]
+
+
+def within(T_est: np.ndarray, T_true: np.ndarray, bound: tuple[float, float]) -> bool:
+    rot, trans = geo.pose_error(T_est, T_true)
+    return rot < bound[0] and trans < bound[1]
+
+
+def _row_runs(rec, row: str):
+    """The runs that make up one table row of a recovery, and the chosen pose."""
+    if row == "combined":
+        runs = [r for r in rec.runs if r.optimiser in SCIPY_OPTIMISERS]
+    else:
+        runs = [r for r in rec.runs if r.optimiser == row]
+    return min(runs, key=lambda r: r.loss).T_world_obj, sum(r.seconds for r in runs)
+
+
+def table3(objects: tuple[str, ...] | None = None, n_cases: int | None = None, out_dir: str | Path = ".",
+           seed: int = 0, fit_seconds: float | None = None, n_starts: int | None = None,
+           max_evals: int | None = None, loss: str = "ssd", progress: bool = True) -> dict:
+    """Reproduce Table III; writes ``table3.md`` and ``table3.csv`` to ``out_dir``.
+
+    Defaults (real / fast mode): all five objects / cheezit, 30 / 3 cases per object, 5 / 2
+    perturbed starts, 60 / 40 evaluations per scipy run, 40 / 10 s of fitting per object
+    (ground-truth views over the whole sphere), 64 px captures from 4 cameras.
+    """
+    from actnerf_lite.training import fit_object
+    from actnerf_lite.views import GroundTruthRenderer
+
+    objects = tuple(objects) if objects else fast_or(OBJECT_NAMES, ("cheezit",))
+    for name in objects:
+        if name not in OBJECT_NAMES:
+            raise ValueError(f"unknown object {name!r}: choose from {', '.join(OBJECT_NAMES)}")
+    n_cases = n_cases if n_cases is not None else fast_or(30, 3)
+    if n_cases < 1:
+        raise ValueError(f"n_cases must be >= 1, got {n_cases}")
+    n_starts = n_starts if n_starts is not None else fast_or(5, 2)
+    max_evals = max_evals or fast_or(60, 40)
+    fit_seconds = fit_seconds or fast_or(40.0, 10.0)
+    t_start = time.perf_counter()
+    hits = {(row, multi, b): 0 for row in TABLE_ROWS for multi in (False, True) for b in ("tight", "loose")}
+    secs = {(row, multi): [] for row in TABLE_ROWS for multi in (False, True)}
+    per_object: dict[str, dict] = {}
+    total = 0
+    for oi, name in enumerate(objects):
+        with torch_threads(1):
+            run = fit_object(name, kind="sphere", n_views=fast_or(24, 16), res=fast_or(64, 32),
+                             members=fast_or(5, 3), seconds=fit_seconds, seed=seed + oi, n_validation=1,
+                             progress=False)
+        run.renderer.close()
+        renderer = GroundTruthRenderer(run.obj, CAPTURE_INTR)
+        cases = post_flip_cases(run.obj, n_cases, seed + 1000 * oi)
+        ok_obj = 0
+        for ci, case in enumerate(tqdm(cases, desc=f"table3 {name}", disable=not progress)):
+            caps = render_captures(renderer, case.T_true, case.T_world_cams)
+            for multi in (False, True):
+                rec = reacquire(run.ensemble, caps, CAPTURE_INTR, case.T_nominal, loss=loss,
+                                optimisers=SCIPY_OPTIMISERS + ("adam",), n_starts=n_starts, multi=multi,
+                                seed=seed + ci, max_evals=max_evals, adam_steps=fast_or(60, 20))
+                for row in TABLE_ROWS:
+                    T, s = _row_runs(rec, row)
+                    secs[(row, multi)].append(s)
+                    hits[(row, multi, "tight")] += within(T, case.T_true, TIGHT)
+                    hits[(row, multi, "loose")] += within(T, case.T_true, LOOSE)
+                    if row == "combined" and multi:
+                        ok_obj += within(T, case.T_true, TIGHT)
+        total += len(cases)
+        per_object[name] = {"cases": len(cases), "combined_multi_tight_pct": 100.0 * ok_obj / len(cases),
+                            "fit_steps": run.report.steps}
+        renderer.close()
+    rows = []
+    for row in TABLE_ROWS:
+        for multi in (False, True):
+            paper = PAPER_TABLE3.get((row, multi), (float("nan"), float("nan")))
+            rows.append({
+                "optimiser": ROW_NAMES[row], "images": "multi" if multi else "single",
+                "tight_pct": 100.0 * hits[(row, multi, "tight")] / total,
+                "loose_pct": 100.0 * hits[(row, multi, "loose")] / total,
+                "paper_tight_pct": paper[0], "paper_loose_pct": paper[1],
+                "seconds_per_recovery": float(np.mean(secs[(row, multi)])),
+            })
+    seconds = time.perf_counter() - t_start
+    paths = write_table(rows, Path(out_dir), "table3", _table3_note(objects, total, n_starts, max_evals, seconds, loss))
+    comb = next(r for r in rows if r["optimiser"] == "Combined" and r["images"] == "multi")
+    return {"table": "table3", "objects": ",".join(objects), "cases": total,
+            "combined_multi_tight_pct": comb["tight_pct"], "combined_multi_loose_pct": comb["loose_pct"],
+            "seconds": seconds, "markdown": str(paths[0]), "csv": str(paths[1]), "rows": rows,
+            "per_object": per_object}
+
+
+def _table3_note(objects, total, n_starts, max_evals, seconds, loss) -> str:
+    return (f"Pose re-acquisition success (Table III). Objects: {', '.join(objects)}; {total} post-flip "
+            f"poses (yaw error up to 15 deg, position 2-10 mm); loss {loss}; each scipy optimiser from the "
+            f"nominal pose and {n_starts} perturbed starts, {max_evals} evaluations per run; Adam from the "
+            f"nominal pose. Tight: < 2 deg and < 0.5 cm; loose: < 5 deg and < 1 cm. "
+            f"Seconds per recovery: wall time of that row's runs, 2 CPU cores. Total {seconds:.0f} s.")
+
+
+def write_table(rows: list[dict], out_dir: Path, name: str, note: str = "") -> tuple[Path, Path]:
+    """Write rows (dicts with the same keys) as ``<name>.md`` and ``<name>.csv``."""
+    out_dir.mkdir(parents=True, exist_ok=True)
+    keys = list(rows[0])
+    csv_path = out_dir / f"{name}.csv"
+    with csv_path.open("w", newline="") as fh:
+        w = csv.DictWriter(fh, fieldnames=keys)
+        w.writeheader()
+        w.writerows(rows)
+
+    def fmt(v):
+        return f"{v:.1f}" if isinstance(v, float) else str(v)
+
+    lines = [f"# {name}", "", note, "", "| " + " | ".join(keys) + " |", "|" + "---|" * len(keys)]
+    lines += ["| " + " | ".join(fmt(r[k]) for k in keys) + " |" for r in rows]
+    md_path = out_dir / f"{name}.md"
+    md_path.write_text("\n".join(lines) + "\n")
+    return md_path, csv_path
+
+
+#: Registry used by ``python -m actnerf_lite reproduce``: name -> (function, one-line help).
+TABLES: dict[str, tuple[Callable[..., dict], str]] = {
+    "table3": (table3, "pose re-acquisition success per optimiser, single vs multi-image (Table III)"),
+}

@@ -1,0 +1,93 @@
+"""Grasp generation, pruning and the score G_s (issue 5) on a small fitted fixture model."""
+from __future__ import annotations
+
+import copy
+
+import numpy as np
+import pytest
+import torch
+
+from actnerf_lite.ensemble import FitConfig
+from actnerf_lite.grasping import (MIN_OPACITY, GraspCandidate, best_grasp, grasp_score, measure_patches,
+                                   prune)
+from actnerf_lite.pose_recovery import torch_threads
+from actnerf_lite.training import fit_object
+
+
+@pytest.fixture(scope="module")
+def run():
+    with torch_threads(1):
+        r = fit_object("rubiks", kind="sphere", n_views=16, res=32, members=3, steps=120, progress=False,
+                       n_validation=1, config=FitConfig(batch_rays=2048, n_samples=32, lr_decay_steps=300))
+    r.renderer.close()
+    return r
+
+
+@pytest.fixture(scope="module")
+def result(run):
+    return best_grasp(run.ensemble, run.obj.height)
+
+
+def _probe(result, **change) -> GraspCandidate:
+    """A fresh, unmeasured copy of the best candidate, optionally moved."""
+    b = result.best
+    cand = GraspCandidate(b.center.copy(), b.closing_axis.copy(), b.approach.copy(), float("nan"),
+                          b.contacts.copy(), height_offset=b.height_offset)
+    for k, v in change.items():
+        setattr(cand, k, v)
+    return cand
+
+
+def test_best_grasp_is_a_lateral_grasp_the_workcell_accepts(run, result):
+    assert result.best is not None and result.candidates[0] is result.best
+    scores = [c.score for c in result.candidates]
+    assert scores == sorted(scores, reverse=True)
+    assert result.flip_possible == (result.best.score >= result.threshold)
+    g = result.best.to_sim_grasp()
+    assert abs(g.closing_axis_obj[2]) < 1e-9 and 0.01 < g.width_m < 0.075
+    # the rubiks cube is 5.7 cm wide: the jaws span about that
+    assert g.width_m == pytest.approx(run.obj.extents[0], abs=0.015)
+    assert len(result.cloud.points) > 100
+    assert all(isinstance(why, str) and why for _, why in result.pruned)
+
+
+def test_pruning_removes_low_opacity_and_wrong_height(run, result):
+    b = result.best
+    empty = _probe(result, center=b.center - b.approach * 0.8 * run.ensemble.half_size * 2)  # beside the cube
+    high = _probe(result, height_offset=0.3 * result.height)
+    measure_patches(run.ensemble, [empty, high])
+    assert empty.opacity < MIN_OPACITY
+    kept, pruned = prune([empty, high], result.height)
+    assert kept == []
+    reasons = {id(c): why for c, why in pruned}
+    assert reasons[id(empty)].startswith("opacity")
+    assert reasons[id(high)].startswith("height")
+
+
+def test_score_falls_when_depth_variance_rises(run, result):
+    assert grasp_score(0.2, 0.004) < grasp_score(0.2, 0.002)
+    assert grasp_score(0.4, 0.002) < grasp_score(0.2, 0.002)
+    calm, noisy = _probe(result), _probe(result)
+    measure_patches(run.ensemble, [calm])
+    shaken = copy.deepcopy(run.ensemble)
+    with torch.no_grad():  # member 0's density becomes noisy: members disagree on the surface
+        g = torch.Generator().manual_seed(0)
+        shaken.field.table[:, 0] += 3.0 * torch.randn(shaken.field.table.shape[0], generator=g)
+    measure_patches(shaken, [noisy])
+    assert noisy.u_d > calm.u_d
+    assert noisy.score < calm.score
+
+
+def test_height_estimated_from_the_model(run):
+    est = best_grasp(run.ensemble, None, n_angles=4)
+    assert est.height == pytest.approx(run.obj.height, abs=0.012)
+
+
+def test_bad_inputs(run):
+    with pytest.raises(ValueError, match="obj_height"):
+        best_grasp(run.ensemble, -0.1)
+    with pytest.raises(ValueError, match="obj_height"):
+        best_grasp(run.ensemble, float("nan"))
+    with pytest.raises(ValueError, match="threshold"):
+        best_grasp(run.ensemble, 0.05, threshold=float("nan"))
+    assert np.isfinite(grasp_score(0.0, 0.0))
