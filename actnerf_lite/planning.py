@@ -24,7 +24,7 @@ reachability function and the arms' camera poses), so the planner runs without M
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Callable
 
 import numpy as np
@@ -311,9 +311,11 @@ class BranchObjective:
 
     def costs(self, T_world: np.ndarray) -> tuple[np.ndarray, list[str]]:
         """Gamma (N,) from the camera of the arm on each pose's side, and those arms."""
-        arms = self.state.arm_for(T_world)
-        g = np.array([move_cost(self.state.arm_cameras[a], T, *self.alpha) for a, T in zip(arms, T_world)])
-        return g + self.extra_cost, arms
+        arms = np.array(self.state.arm_for(T_world))
+        g = np.zeros(len(T_world))
+        for a in set(arms.tolist()):
+            g[arms == a] = move_costs(self.state.arm_cameras[a], T_world[arms == a], *self.alpha)
+        return g + self.extra_cost, arms.tolist()
 
     def __call__(self, T_world: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """(L, U normalised, Gamma), each (N,)."""
@@ -535,9 +537,10 @@ def next_action(ensemble, robot_state: RobotState, intr: Intrinsics | None = Non
     """
     t0 = time.perf_counter()
     cfg = config or PlannerConfig()
-    if n_candidates is not None or k is not None:
-        cfg = PlannerConfig(**{**cfg.__dict__, **({"n_candidates": n_candidates} if n_candidates else {}),
-                               **({"k": k} if k else {})})
+    if n_candidates is not None:
+        cfg = replace(cfg, n_candidates=n_candidates)
+    if k is not None:
+        cfg = replace(cfg, k=k)
     if cfg.k < 1:
         raise ValueError(f"k must be >= 1, got {cfg.k}")
     unc.check_kind(cfg.kind)

@@ -76,9 +76,13 @@ class _Baseline:
             return True
         return False
 
+    def _object_pose(self, state: pl.RobotState, flip: bool) -> np.ndarray:
+        """``T_world_obj`` the new view will be seen through (after the flip, for a flip)."""
+        return state.T_world_obj @ flip_transform(self.flip_axis) if flip else state.T_world_obj
+
     def _action(self, state: pl.RobotState, T_world: np.ndarray, flip: bool, t0: float,
                 counts: dict[str, int]) -> pl.Action:
-        T_after = state.T_world_obj @ flip_transform(self.flip_axis) if flip else state.T_world_obj
+        T_after = self._object_pose(state, flip)
         T_obj = invert(T_after) @ T_world
         arm = state.arm_for(T_world)[0]
         gamma = pl.move_cost(state.arm_cameras[arm], T_world) + (pl.FLIP_COST if flip else 0.0)
@@ -86,11 +90,6 @@ class _Baseline:
                          U=float("nan"), Gamma=gamma, L=float("nan"), below_centre=bool(T_obj[2, 3] < 0),
                          counts=counts, seconds=time.perf_counter() - t0,
                          T_world_obj_after=T_after if flip else None)
-
-    def _object_frame(self, state: pl.RobotState, flip: bool) -> np.ndarray:
-        """world -> object frame the new view will be stored in."""
-        T_after = state.T_world_obj @ flip_transform(self.flip_axis) if flip else state.T_world_obj
-        return invert(T_after)
 
 
 @dataclass
@@ -121,7 +120,7 @@ class FurthestPolicy(_Baseline):
             raise ValueError("the dataset is empty: the furthest-view policy needs previous views")
         T = self._candidates(dataset, robot_state, rng)
         flip = self._flip_now(robot_state)
-        dirs = (self._object_frame(robot_state, flip)[None] @ T)[:, :3, 3]
+        dirs = (invert(self._object_pose(robot_state, flip))[None] @ T)[:, :3, 3]
         seen = dataset.poses[:, :3, 3]
         mean_angle = angle_between_deg(dirs[:, None, :], seen[None, :, :]).mean(1)
         best = int(np.argmax(mean_angle))

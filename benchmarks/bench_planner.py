@@ -119,6 +119,12 @@ def main() -> None:
 
     scoring = scoring_table(ens, r0, [(12, 24), (16, 32), (20, 32), (24, 32), (32, 64)])
 
+    # the first decision pays one-off costs (IK models, allocator warm-up): timed apart
+    t0 = time.perf_counter()
+    pl.next_action(ens, state_for_seed(base, 997, r0), intr, allow_flip=True, seed=997,
+                   dataset=dataset, config=cfg)
+    first_decision_s = time.perf_counter() - t0
+
     rows = []
     lowered = {"pattern": [0, 0], "gradient": [0, 0]}
     for seed in tqdm(range(args.seeds), desc="seeds"):
@@ -151,6 +157,7 @@ def main() -> None:
     summary = {
         "object": args.object, "fit_seconds": fit_s, "reach_map_seconds": reach_map_s, "r0": r0,
         "config": {k: v for k, v in cfg.__dict__.items()},
+        "first_decision_seconds_flip": first_decision_s,
         "decision_seconds_noflip_max": max(r["noflip_seconds"] for r in rows),
         "decision_seconds_flip_max": max(r["flip_seconds"] for r in rows),
         "decision_seconds_flip_mean": float(np.mean([r["flip_seconds"] for r in rows])),
