@@ -29,6 +29,7 @@ from typing import Callable
 
 import numpy as np
 import torch
+from scipy.spatial.transform import Rotation
 
 from actnerf_lite import uncertainty as unc
 from actnerf_lite.cameras import Intrinsics, project_points, rays_from_pose_tensor
@@ -458,8 +459,7 @@ def refine_gradient(objective: BranchObjective, T_world: np.ndarray, reachable: 
         xi.grad[stale >= patience] = 0.0  # stopped candidates stay put
         opt.step()
     T_best_obj = (T0_obj @ _exp_se3(torch.as_tensor(best_xi, dtype=torch.float32))).detach().numpy().astype(float)
-    T_best_obj[:, :3, :3] = np.linalg.qr(T_best_obj[:, :3, :3])[0] * np.sign(
-        np.diagonal(np.linalg.qr(T_best_obj[:, :3, :3])[1], axis1=1, axis2=2))[:, None, :]
+    T_best_obj[:, :3, :3] = Rotation.from_matrix(T_best_obj[:, :3, :3]).as_matrix()  # re-orthonormalise
     T_best = objective.world_poses(T_best_obj)
     ok = np.asarray(reachable(T_best), bool).reshape(-1) & in_frame(T_best_obj, points_obj, intr, cfg.border_margin)
     T_out = np.where(ok[:, None, None], T_best, T0)
@@ -468,7 +468,7 @@ def refine_gradient(objective: BranchObjective, T_world: np.ndarray, reachable: 
 
 # ---------------------------------------------------------------------------------- search
 def plan_branch(objective: BranchObjective, name: str, T_world: np.ndarray, counts: dict[str, int],
-                points_obj: np.ndarray, r0: float, progress: bool = False) -> BranchResult:
+                points_obj: np.ndarray, r0: float) -> BranchResult:
     """Score the filtered candidates (camera-to-world, (S, 4, 4)) of one branch, keep the diverse
     top-k, refine each and return the best."""
     cfg, state = objective.cfg, objective.state
@@ -481,7 +481,8 @@ def plan_branch(objective: BranchObjective, name: str, T_world: np.ndarray, coun
         if cfg.kind != "rgb":
             raise ValueError("gradient refinement differentiates the RGB variance only: use refine='pattern'")
         refined, refined_L, traces = refine_gradient(objective, starts, state.check_reachable, points_obj,
-                                                     (cfg.shell[0] * r0, cfg.shell[1] * r0), cfg.grad_steps, cfg.grad_patience, cfg.grad_lr)
+                                                     (cfg.shell[0] * r0, cfg.shell[1] * r0), cfg.grad_steps,
+                                                     cfg.grad_patience, cfg.grad_lr)
     elif cfg.refine == "pattern":
         refined, refined_L, traces = refine_pattern(objective, starts, L[diverse], state.check_reachable,
                                                     points_obj, (cfg.shell[0] * r0, cfg.shell[1] * r0),

@@ -32,7 +32,8 @@ def fake_state(reachable=None, flip_possible=True) -> pl.RobotState:
     if reachable is None:
         def reachable(P):
             p = P[:, :3, 3]
-            return (p[:, 2] > 0.42) & (np.linalg.norm(p[:, None] - np.stack(list(BASES.values()))[None], axis=-1).min(1) < 0.8)
+            to_base = np.linalg.norm(p[:, None] - np.stack(list(BASES.values()))[None], axis=-1)
+            return (p[:, 2] > 0.42) & (to_base.min(1) < 0.8)
     cams = {a: geo.look_at(CENTRE + np.array([np.sign(b[0]) * 0.2, 0.0, 0.25]), CENTRE) for a, b in BASES.items()}
     return pl.RobotState(geo.make_pose(np.eye(3), CENTRE), cams, reachable, BASES, flip_possible)
 
