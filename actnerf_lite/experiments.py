@@ -160,6 +160,24 @@ def table3(objects: tuple[str, ...] | None = None, n_cases: int | None = None, o
         per_object[name] = {"cases": len(cases), "combined_multi_tight_pct": 100.0 * ok_obj / len(cases),
                             "fit_steps": run.report.steps}
         renderer.close()
+        # written after every object, so that a long run leaves a table even when stopped early
+        rows = _table3_rows(hits, secs, total)
+        done = objects[:oi + 1]
+        note = _table3_note(done, total, n_starts, max_evals, time.perf_counter() - t_start, loss)
+        note += " Combined multi-image tight per object: " + ", ".join(
+            f"{k} {v['combined_multi_tight_pct']:.0f} %" for k, v in per_object.items()) + "."
+        if len(done) < len(objects):
+            note += f" PARTIAL: {len(done)} of {len(objects)} objects done."
+        paths = write_table(rows, Path(out_dir), "table3", note)
+    seconds = time.perf_counter() - t_start
+    comb = next(r for r in rows if r["optimiser"] == "Combined" and r["images"] == "multi")
+    return {"table": "table3", "objects": ",".join(objects), "cases": total,
+            "combined_multi_tight_pct": comb["tight_pct"], "combined_multi_loose_pct": comb["loose_pct"],
+            "seconds": seconds, "markdown": str(paths[0]), "csv": str(paths[1]), "rows": rows,
+            "per_object": per_object}
+
+
+def _table3_rows(hits: dict, secs: dict, total: int) -> list[dict]:
     rows = []
     for row in TABLE_ROWS:
         for multi in (False, True):
@@ -171,13 +189,7 @@ def table3(objects: tuple[str, ...] | None = None, n_cases: int | None = None, o
                 "paper_tight_pct": paper[0], "paper_loose_pct": paper[1],
                 "seconds_per_recovery": float(np.mean(secs[(row, multi)])),
             })
-    seconds = time.perf_counter() - t_start
-    paths = write_table(rows, Path(out_dir), "table3", _table3_note(objects, total, n_starts, max_evals, seconds, loss))
-    comb = next(r for r in rows if r["optimiser"] == "Combined" and r["images"] == "multi")
-    return {"table": "table3", "objects": ",".join(objects), "cases": total,
-            "combined_multi_tight_pct": comb["tight_pct"], "combined_multi_loose_pct": comb["loose_pct"],
-            "seconds": seconds, "markdown": str(paths[0]), "csv": str(paths[1]), "rows": rows,
-            "per_object": per_object}
+    return rows
 
 
 def _table3_note(objects, total, n_starts, max_evals, seconds, loss) -> str:

@@ -160,7 +160,7 @@ def generate_candidates(cloud: PointCloud, z_ref: float, height: float, n_angles
     ``z_ref`` (so that the height rule has something to prune). Contacts, width, theta and the
     patch measures come from :func:`measure_patches`.
     """
-    n_angles = n_angles or fast_or(12, 8)
+    n_angles = n_angles or fast_or(18, 12)
     pts = cloud.points
     out: list[GraspCandidate] = []
     for phi in np.arange(n_angles) * np.pi / n_angles:

@@ -1,0 +1,128 @@
+"""Benchmark of the flip grasp and pose re-acquisition (issue 5 targets).
+
+    python benchmarks/bench_pose_recovery.py [--cases 3] [--placements 10] [--objects cheezit rubiks spam]
+                                             [--skip-grasp] [--skip-recovery] [--out bench_pose_recovery.json]
+
+1. **Re-acquisition time** (target <= 60 s): one recovery at default settings (4 captures at 64 px,
+   Nelder-Mead, COBYLA and Powell each from the nominal pose and 5 perturbed starts, plus Adam) on
+   a model fitted on views over the whole sphere, for ``--cases`` post-flip errors of the cheezit
+   box; prints seconds, evaluations, the combined error and whether it is tight.
+2. **Grasp success** (target >= 8/10 per box-like object): for each object, a partial model
+   (hemisphere views only, as before a flip), :func:`actnerf_lite.grasping.best_grasp`, then the
+   chosen grasp executed as a flip in the MuJoCo workcell on ``--placements`` seeded placements
+   (yaw +-15 deg, offset +-1 cm).
+
+Writes JSON with ``os.getloadavg()`` before and after: on a shared 2-core machine timings depend on
+the load.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import time
+
+import numpy as np
+
+from actnerf_lite import geometry as geo
+from actnerf_lite.ensemble import FitConfig
+from actnerf_lite.experiments import CAPTURE_INTR, TIGHT, post_flip_cases, render_captures, within
+from actnerf_lite.grasping import best_grasp
+from actnerf_lite.pose_recovery import reacquire, torch_threads
+from actnerf_lite.training import fit_object
+from actnerf_lite.views import GroundTruthRenderer
+
+
+def _fit(name: str, kind: str, steps: int, seed: int = 0):
+    with torch_threads(1):
+        run = fit_object(name, kind=kind, n_views=20, res=32, members=5, steps=steps, seed=seed, progress=False,
+                         n_validation=1, config=FitConfig(batch_rays=2048, n_samples=32, lr_decay_steps=400))
+    run.renderer.close()
+    return run
+
+
+def bench_recovery(cases: int, steps: int) -> dict:
+    run = _fit("cheezit", "sphere", steps)
+    rows = []
+    with GroundTruthRenderer(run.obj, CAPTURE_INTR) as renderer:
+        for case in post_flip_cases(run.obj, cases, seed=11):
+            caps = render_captures(renderer, case.T_true, case.T_world_cams)
+            rec = reacquire(run.ensemble, caps, CAPTURE_INTR, case.T_nominal,
+                            optimisers=("nelder-mead", "cobyla", "powell", "adam"))
+            scipy_runs = [r for r in rec.runs if r.optimiser != "adam"]
+            best = min(scipy_runs, key=lambda r: r.loss)
+            rot, trans = geo.pose_error(best.T_world_obj, case.T_true)
+            rows.append({"seconds": rec.seconds, "seconds_scipy": sum(r.seconds for r in scipy_runs),
+                         "n_runs": len(rec.runs), "n_evals": rec.n_evals, "start_error": case.error,
+                         "rot_err_deg": rot, "trans_err_m": trans,
+                         "tight": within(best.T_world_obj, case.T_true, TIGHT)})
+            print(f"recovery: {rec.seconds:5.1f} s, {rec.n_evals} evals, error {case.error[0]:.1f} deg / "
+                  f"{case.error[1] * 1000:.1f} mm -> {rot:.2f} deg / {trans * 1000:.1f} mm", flush=True)
+    secs = [r["seconds"] for r in rows]
+    return {"cases": rows, "seconds_mean": float(np.mean(secs)), "seconds_max": float(np.max(secs)),
+            "target_s": 60.0, "fit_steps": run.report.steps}
+
+
+def bench_grasp(objects: list[str], placements: int, steps: int) -> dict:
+    from actnerf_lite.sim.workcell import Workcell
+
+    out = {}
+    for name in objects:
+        run = _fit(name, "hemisphere", steps)
+        g = best_grasp(run.ensemble, None)
+        if g.best is None:
+            out[name] = {"successes": 0, "placements": placements, "reason": "no grasp survived pruning"}
+            continue
+        wc = Workcell(name, seed=0)
+        rng = np.random.default_rng(0)
+        results = []
+        for _ in range(placements):
+            yaw, off = rng.uniform(-15, 15), rng.uniform(-0.01, 0.01, 2)
+            wc.reset(yaw_deg=yaw, offset_xy=(float(off[0]), float(off[1])))
+            r = wc.flip(g.best.to_sim_grasp())
+            results.append({"yaw_deg": yaw, "success": r.success, "reason": r.reason,
+                            "rot_err_deg": r.rot_err_deg, "pos_err_m": r.pos_err_m})
+        wc.close()
+        n_ok = sum(r["success"] for r in results)
+        b = g.best
+        out[name] = {"successes": n_ok, "placements": placements, "score": b.score, "theta": b.theta,
+                     "u_d": b.u_d, "opacity": b.opacity, "width_m": b.width, "center": b.center.tolist(),
+                     "closing_axis": b.closing_axis.tolist(), "flip_possible": g.flip_possible,
+                     "kept": len(g.candidates), "pruned": g.prune_counts, "runs": results}
+        print(f"grasp {name}: {n_ok}/{placements} flips, G_s {b.score:.0f}, width {b.width * 100:.1f} cm, "
+              f"reasons {sorted({r['reason'] for r in results})}", flush=True)
+    return out
+
+
+def main() -> None:
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("--cases", type=int, default=3)
+    p.add_argument("--placements", type=int, default=10)
+    p.add_argument("--objects", nargs="+", default=["cheezit", "rubiks", "spam"])
+    p.add_argument("--steps", type=int, default=300, help="fit steps per model")
+    p.add_argument("--skip-grasp", action="store_true")
+    p.add_argument("--skip-recovery", action="store_true")
+    p.add_argument("--out", default="bench_pose_recovery.json")
+    a = p.parse_args()
+    os.environ.setdefault("MUJOCO_GL", "egl")
+    report: dict = {"loadavg_before": os.getloadavg()}
+    t0 = time.perf_counter()
+    if not a.skip_recovery:
+        report["recovery"] = bench_recovery(a.cases, a.steps)
+    if not a.skip_grasp:
+        report["grasp"] = bench_grasp(a.objects, a.placements, a.steps)
+    report["seconds"] = time.perf_counter() - t0
+    report["loadavg_after"] = os.getloadavg()
+    with open(a.out, "w") as fh:
+        json.dump(report, fh, indent=1, default=float)
+    print(json.dumps({k: v for k, v in report.items() if k.startswith(("load", "seconds"))}, default=float))
+    if "recovery" in report:
+        r = report["recovery"]
+        print(f"re-acquisition: {r['seconds_mean']:.1f} s mean, {r['seconds_max']:.1f} s max (target <= 60 s); "
+              f"tight {sum(c['tight'] for c in r['cases'])}/{len(r['cases'])}")
+    for name, g in report.get("grasp", {}).items():
+        print(f"grasp flip {name}: {g['successes']}/{g['placements']} (target >= 8)")
+
+
+if __name__ == "__main__":
+    main()
