@@ -23,13 +23,16 @@ Pipeline of :func:`best_grasp`:
 4. **Pruning** (first failing rule is the reason): height more than 0.1 x object height from the
    reference height, ``O < 0.4``, ``theta > 0.7`` rad, wider than the 8 cm opening minus 5 mm.
 5. **Score** ``G_s = (1 - theta) / U_d``; ``flip_possible = best G_s >= threshold``.
+6. Optionally (``feasible=workcell_check(wc)``) the best is the highest-scored grasp the flip
+   planner can execute at the current placement (pruned otherwise, reason "reach").
 
 Departure: the reference height is mid-height, raised where the hand (pad centre at least 5 cm
 above the table, ``flip.MIN_GRASP_HEIGHT_M``) cannot go that low (the short Rubik's cube).
 """
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
+from typing import Any, Callable
 
 import numpy as np
 import torch
@@ -74,7 +77,7 @@ class PointCloud:
         return float(0.5 * (lo + hi)), float(hi - lo)
 
 
-@dataclass
+@dataclass(eq=False)  # identity comparison: candidates hold arrays
 class GraspCandidate:
     """A lateral grasp in the object frame, with its measures (NaN until measured)."""
 
@@ -275,9 +278,43 @@ def reference_height(mid: float, height: float) -> float:
     return max(mid, mid - height / 2 + MIN_GRASP_HEIGHT_M)
 
 
+def workcell_check(workcell) -> Callable[[Any], str]:
+    """A feasibility test for :func:`best_grasp`: plans (without executing) the flip of a
+    ``flip.Grasp`` at the workcell's believed object pose; returns "" or why it cannot be done."""
+    from actnerf_lite.sim.flip import FlipPlanner
+
+    planner = FlipPlanner(workcell)
+
+    def check(grasp) -> str:
+        plan = planner.plan(grasp)
+        return plan if isinstance(plan, str) else ""
+
+    return check
+
+
+def choose_feasible(result: GraspResult, feasible: Callable[[Any], str], max_checks: int = 8) -> GraspResult:
+    """Re-pick ``result.best`` as the highest-scored candidate that ``feasible`` accepts (it gets
+    the workcell ``Grasp``; "" means yes). Rejected candidates move to ``pruned`` with the reason
+    ``"reach: ..."``; at most ``max_checks`` are tried. Returns a new :class:`GraspResult`."""
+    kept, pruned = list(result.candidates), list(result.pruned)
+    best = None
+    for cand in list(kept[:max_checks]):
+        why = feasible(cand.to_sim_grasp())
+        if not why:
+            best = cand
+            break
+        kept.remove(cand)
+        pruned.append((cand, f"reach: {why}"))
+    counts = dict(result.prune_counts)
+    counts["reach"] = len(pruned) - len(result.pruned)
+    return replace(result, best=best, candidates=kept, pruned=pruned, prune_counts=counts,
+                   flip_possible=bool(best is not None and best.score >= result.threshold))
+
+
 def best_grasp(ensemble, obj_height: float | None = None, intr: Intrinsics | None = None,
                threshold: float = DEFAULT_THRESHOLD, n_views: int | None = None,
-               n_angles: int | None = None, threads: int | None = 1) -> GraspResult:
+               n_angles: int | None = None, threads: int | None = 1,
+               feasible: Callable[[Any], str] | None = None) -> GraspResult:
     """Generate, measure, prune and score lateral grasps on a (partial) ensemble.
 
     Args:
@@ -287,6 +324,8 @@ def best_grasp(ensemble, obj_height: float | None = None, intr: Intrinsics | Non
         intr: camera of the point-cloud renders (default 48 px, fast 32).
         threshold: ``flip_possible`` when the best ``G_s`` reaches it.
         threads: torch threads while rendering (restored after; see ``pose_recovery.reacquire``).
+        feasible: optional executability test (e.g. :func:`workcell_check`), see
+            :func:`choose_feasible`: the best grasp is then the best one the robot can execute.
     """
     if obj_height is not None and not (np.isfinite(obj_height) and obj_height > 0):
         raise ValueError(f"obj_height must be a positive number of metres or None, got {obj_height}")
@@ -307,5 +346,6 @@ def best_grasp(ensemble, obj_height: float | None = None, intr: Intrinsics | Non
         key = why.split(":")[0].split(" ")[0]
         counts[key] = counts.get(key, 0) + 1
     best = kept[0] if kept else None
-    return GraspResult(best, kept, pruned, bool(best is not None and best.score >= threshold),
-                       threshold, cloud, z_ref, height, counts)
+    result = GraspResult(best, kept, pruned, bool(best is not None and best.score >= threshold),
+                         threshold, cloud, z_ref, height, counts)
+    return choose_feasible(result, feasible) if feasible is not None else result

@@ -8,9 +8,10 @@
    a model fitted on views over the whole sphere, for ``--cases`` post-flip errors of the cheezit
    box; prints seconds, evaluations, the combined error and whether it is tight.
 2. **Grasp success** (target >= 8/10 per box-like object): for each object, a partial model
-   (hemisphere views only, as before a flip), :func:`actnerf_lite.grasping.best_grasp`, then the
-   chosen grasp executed as a flip in the MuJoCo workcell on ``--placements`` seeded placements
-   (yaw +-15 deg, offset +-1 cm).
+   (hemisphere views only, as before a flip), :func:`actnerf_lite.grasping.best_grasp`, then on
+   each of ``--placements`` seeded placements (yaw +-15 deg, offset +-1 cm) the highest-scored
+   grasp the flip planner can execute there (``choose_feasible``; ``--no-feasibility``: the
+   best-scored one regardless) executed as a flip in the MuJoCo workcell.
 
 Writes JSON with ``os.getloadavg()`` before and after: on a shared 2-core machine timings depend on
 the load.
@@ -27,7 +28,7 @@ import numpy as np
 from actnerf_lite import geometry as geo
 from actnerf_lite.ensemble import FitConfig
 from actnerf_lite.experiments import CAPTURE_INTR, TIGHT, post_flip_cases, render_captures, within
-from actnerf_lite.grasping import best_grasp
+from actnerf_lite.grasping import best_grasp, choose_feasible, workcell_check
 from actnerf_lite.pose_recovery import reacquire, torch_threads
 from actnerf_lite.training import fit_object
 from actnerf_lite.views import GroundTruthRenderer
@@ -63,7 +64,7 @@ def bench_recovery(cases: int, steps: int) -> dict:
             "target_s": 60.0, "fit_steps": run.report.steps}
 
 
-def bench_grasp(objects: list[str], placements: int, steps: int) -> dict:
+def bench_grasp(objects: list[str], placements: int, steps: int, feasible: bool = True) -> dict:
     from actnerf_lite.sim.workcell import Workcell
 
     out = {}
@@ -74,13 +75,19 @@ def bench_grasp(objects: list[str], placements: int, steps: int) -> dict:
             out[name] = {"successes": 0, "placements": placements, "reason": "no grasp survived pruning"}
             continue
         wc = Workcell(name, seed=0)
+        check = workcell_check(wc) if feasible else None
         rng = np.random.default_rng(0)
         results = []
         for _ in range(placements):
             yaw, off = rng.uniform(-15, 15), rng.uniform(-0.01, 0.01, 2)
             wc.reset(yaw_deg=yaw, offset_xy=(float(off[0]), float(off[1])))
-            r = wc.flip(g.best.to_sim_grasp())
-            results.append({"yaw_deg": yaw, "success": r.success, "reason": r.reason,
+            choice = choose_feasible(g, check) if check else g
+            if choice.best is None:
+                results.append({"yaw_deg": yaw, "success": False, "reason": "no executable grasp"})
+                continue
+            r = wc.flip(choice.best.to_sim_grasp())
+            results.append({"yaw_deg": yaw, "success": r.success, "reason": r.reason, "score": choice.best.score,
+                            "closing_axis": choice.best.closing_axis.tolist(),
                             "rot_err_deg": r.rot_err_deg, "pos_err_m": r.pos_err_m})
         wc.close()
         n_ok = sum(r["success"] for r in results)
@@ -102,6 +109,8 @@ def main() -> None:
     p.add_argument("--steps", type=int, default=300, help="fit steps per model")
     p.add_argument("--skip-grasp", action="store_true")
     p.add_argument("--skip-recovery", action="store_true")
+    p.add_argument("--no-feasibility", action="store_true",
+                   help="flip the best-scored grasp even if the planner cannot execute it")
     p.add_argument("--out", default="bench_pose_recovery.json")
     a = p.parse_args()
     os.environ.setdefault("MUJOCO_GL", "egl")
@@ -110,7 +119,7 @@ def main() -> None:
     if not a.skip_recovery:
         report["recovery"] = bench_recovery(a.cases, a.steps)
     if not a.skip_grasp:
-        report["grasp"] = bench_grasp(a.objects, a.placements, a.steps)
+        report["grasp"] = bench_grasp(a.objects, a.placements, a.steps, not a.no_feasibility)
     report["seconds"] = time.perf_counter() - t0
     report["loadavg_after"] = os.getloadavg()
     with open(a.out, "w") as fh:

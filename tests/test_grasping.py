@@ -8,8 +8,8 @@ import pytest
 import torch
 
 from actnerf_lite.ensemble import FitConfig
-from actnerf_lite.grasping import (MIN_OPACITY, GraspCandidate, best_grasp, grasp_score, measure_patches,
-                                   prune)
+from actnerf_lite.grasping import (MIN_OPACITY, GraspCandidate, best_grasp, choose_feasible, grasp_score,
+                                   measure_patches, prune)
 from actnerf_lite.pose_recovery import torch_threads
 from actnerf_lite.training import fit_object
 
@@ -91,3 +91,20 @@ def test_bad_inputs(run):
     with pytest.raises(ValueError, match="threshold"):
         best_grasp(run.ensemble, 0.05, threshold=float("nan"))
     assert np.isfinite(grasp_score(0.0, 0.0))
+
+
+def test_choose_feasible_skips_grasps_the_robot_cannot_execute(result):
+    first = result.best
+    calls = []
+
+    def feasible(grasp) -> str:
+        calls.append(grasp)
+        return "out of reach" if np.allclose(grasp.center_obj, first.center) else ""
+
+    chosen = choose_feasible(result, feasible)
+    assert chosen.best is not None and chosen.best is not first
+    assert chosen.best is result.candidates[1] and len(calls) == 2
+    assert (first, "reach: out of reach") in chosen.pruned and first not in chosen.candidates
+    assert result.best is first  # the input is left alone
+    none = choose_feasible(result, lambda g: "no", max_checks=3)
+    assert none.best is None and not none.flip_possible and none.prune_counts["reach"] == 3
