@@ -4,13 +4,15 @@ The paper segments with Grounded-SAM (text prompt -> box -> SAM mask). This kit 
 weights: :func:`segment` uses the geometry of the workcell instead.
 
 1. Back-project the depth image to camera-frame points.
-2. Fit the table plane *in the camera frame*: start from the points whose believed world height is
-   near ``table_height`` and refit by least squares on the inliers with a shrinking tolerance.
-   The fit uses only the image, so actuation noise on the believed camera pose (a few degrees:
-   centimetres at the table) does not shift the plane.
-3. Keep the pixels more than ``min_height`` above the plane and within ``radius`` of the
-   workspace centre along the plane (a cylinder around the object's expected place; the robots
-   and the far table are outside it), and their connected components that are large enough.
+2. Fit the table plane *in the camera frame* (RANSAC near the believed table height, planes
+   within 15 degrees of the believed up, then least squares on the inliers). The fit uses only the
+   image, so actuation noise on the believed camera pose (a few degrees: centimetres at the
+   table) does not shift the plane.
+3. Keep the pixels more than ``min_height`` above the plane, below ``max_height``, within
+   ``radius`` of the workspace centre along the plane (a cylinder around the object's expected
+   place; the robots and the far table are outside it) and further than ``min_range`` from the
+   camera (the wrist's own hardware); keep the connected component nearest the centre (and
+   large components close to it).
 4. Refine by colour: a border of pixels just above / on the plane (the object's bottom rim, and
    table pixels the height test let in) is relabelled by whether its colour is nearer the table's
    colour (estimated from the plane's inliers) or the object's.
@@ -74,28 +76,51 @@ class Plane:
 
 
 def fit_table_plane(points_cam: np.ndarray, T_world_cam: np.ndarray, table_height: float,
-                    valid: np.ndarray, tolerances: tuple[float, ...] = (0.04, 0.015, 0.006, 0.003)) -> Plane:
-    """Least-squares table plane in the camera frame (see the module docstring, step 2)."""
+                    valid: np.ndarray, band: float = 0.08, max_tilt_deg: float = 15.0, tol: float = 0.004,
+                    iters: int = 200, seed: int = 0) -> Plane:
+    """Table plane in the camera frame (module docstring, step 2): RANSAC over the points whose
+    believed world height is within ``band`` of ``table_height``, planes tilted at most
+    ``max_tilt_deg`` from the believed up, most inliers within ``tol`` wins; then least squares
+    on its inliers (twice). Deterministic (``seed``)."""
     R, t = T_world_cam[:3, :3], T_world_cam[:3, 3]
     up_cam = R.T @ np.array([0.0, 0.0, 1.0])
-    plane = Plane(up_cam, float(t[2] - table_height))  # the believed plane: world z = table_height
+    believed = Plane(up_cam, float(t[2] - table_height))  # world z = table_height
     P = points_cam[valid]
-    for tol in tolerances:
-        inl = np.abs(plane.height(P)) < tol
-        if inl.sum() < 10:
-            break
-        Q = P[inl]
-        c = Q.mean(0)
-        n = np.linalg.svd(Q - c, full_matrices=False)[2][-1]
+    Q = P[np.abs(believed.height(P)) < band]
+    if len(Q) < 3:
+        return believed
+    rng = np.random.default_rng(seed)
+    best, best_count = believed, int((np.abs(believed.height(Q)) < tol).sum())
+    cos_max = np.cos(np.radians(max_tilt_deg))
+    for _ in range(iters):
+        a, b, c = Q[rng.choice(len(Q), 3, replace=False)]
+        n = np.cross(b - a, c - a)
+        norm = np.linalg.norm(n)
+        if norm < 1e-12:
+            continue
+        n = n / norm
         n = n if n @ up_cam > 0 else -n
-        plane = Plane(n, float(-n @ c))
-    return plane
+        if n @ up_cam < cos_max:
+            continue
+        plane = Plane(n, float(-n @ a))
+        count = int((np.abs(plane.height(Q)) < tol).sum())
+        if count > best_count:
+            best, best_count = plane, count
+    for _ in range(2):  # least-squares polish on the inliers
+        inl = Q[np.abs(best.height(Q)) < tol]
+        if len(inl) < 10:
+            break
+        centre = inl.mean(0)
+        n = np.linalg.svd(inl - centre, full_matrices=False)[2][-1]
+        n = n if n @ up_cam > 0 else -n
+        best = Plane(n, float(-n @ centre))
+    return best
 
 
 def segment(rgb: np.ndarray, depth: np.ndarray, intr: Intrinsics, T_world_cam: np.ndarray,
             table_height: float = 0.40, centre_world: np.ndarray | None = None, radius: float = 0.16,
-            min_height: float = 0.004, max_height: float = 0.40, colour_band_px: int = 2,
-            min_component: float = 0.05) -> np.ndarray:
+            min_height: float = 0.004, max_height: float = 0.30, min_range: float = 0.06,
+            colour_band_px: int = 2, min_component: float = 0.25) -> np.ndarray:
     """Classical object mask (H, W) bool from one RGB-D capture (see the module docstring).
 
     Args:
@@ -103,8 +128,9 @@ def segment(rgb: np.ndarray, depth: np.ndarray, intr: Intrinsics, T_world_cam: n
         T_world_cam: the believed camera pose. table_height: z of the table top (world).
         centre_world: where the object stands (default: the table centre, (0, 0, table_height)).
         radius: half-width of the workspace cylinder (metres, along the table).
-        min_height: how far above the plane a point must be to count as the object.
-        min_component: drop components smaller than this share of the largest.
+        min_height, max_height: the band above the plane the object can occupy (metres).
+        min_range: points nearer the camera than this are the robot's own hardware.
+        min_component: other components must be at least this share of the central one.
     """
     T = check_finite_pose(T_world_cam, "T_world_cam")
     depth = np.asarray(depth, np.float64)
@@ -125,15 +151,26 @@ def segment(rgb: np.ndarray, depth: np.ndarray, intr: Intrinsics, T_world_cam: n
     foot = P - h[..., None] * plane.normal
     near = valid & (np.linalg.norm(foot - c_foot, axis=-1) < radius)
 
-    mask = near & (h > min_height) & (h < max_height)
-    labels, n = ndimage.label(mask)
-    if n:
-        sizes = ndimage.sum(mask, labels, index=np.arange(1, n + 1))
-        keep = np.flatnonzero(sizes >= min_component * sizes.max()) + 1
-        mask = np.isin(labels, keep)
+    mask = near & (h > min_height) & (h < max_height) & (np.linalg.norm(P, axis=-1) > min_range)
+    mask = _central_components(mask, np.linalg.norm(foot - c_foot, axis=-1), radius, min_component)
     if colour_band_px and mask.any():
         mask = _refine_by_colour(mask, col, h, near, valid, colour_band_px, min_height)
     return mask
+
+
+def _central_components(mask: np.ndarray, dist: np.ndarray, radius: float, min_share: float) -> np.ndarray:
+    """The connected component nearest the workspace centre (smallest median distance ``dist``
+    along the table), plus any other component at least ``min_share`` of its size whose median
+    distance is under ``radius / 2`` (parts split in the image by a thin occlusion)."""
+    labels, n = ndimage.label(mask)
+    if n == 0:
+        return mask
+    idx = np.arange(1, n + 1)
+    sizes = ndimage.sum(mask, labels, index=idx)
+    med = np.array([np.median(dist[labels == i]) for i in idx])
+    main = int(np.argmin(np.where(sizes >= 3, med, np.inf)))
+    keep = (idx == main + 1) | ((sizes >= min_share * sizes[main]) & (med < radius / 2))
+    return np.isin(labels, idx[keep])
 
 
 def _refine_by_colour(mask: np.ndarray, col: np.ndarray, h: np.ndarray, near: np.ndarray,

@@ -17,14 +17,17 @@ workcell = pytest.importorskip("actnerf_lite.sim.workcell", reason="the workcell
 OFFSETS = [(-0.22, 0.05, 0.22), (0.25, -0.10, 0.20), (-0.28, -0.12, 0.06), (0.24, 0.15, 0.10)]
 
 
-def captures(name: str):
-    """Noisy wrist-camera captures of one object, each from a freshly reset workcell (a sweep
-    from one view to the next can push the object)."""
+def captures(name: str, n_random: int = 4):
+    """Noisy wrist-camera captures of one object from fixed and seeded random shell views, each
+    from a freshly reset workcell (a sweep from one view to the next can push the object)."""
     wc = workcell.Workcell(name, seed=1, image_size=64)
     try:
         c = wc.believed_object_pose[:3, 3]
+        rng = np.random.default_rng(len(name))
+        r = wc.obj.view_radius
+        offsets = list(OFFSETS) + list(geo.sample_shell(n_random, 0.9 * r, 1.1 * r, rng, 5, 75))
         out = []
-        for off in OFFSETS:
+        for off in offsets:
             wc.reset()
             mr = wc.move(geo.look_at(c + np.asarray(off), c))
             if mr.ok:
@@ -37,7 +40,7 @@ def captures(name: str):
 @pytest.mark.parametrize("name", ["basket", "cheezit", "mug", "rubiks", "spam"])
 def test_classical_segmenter_matches_sim_masks(name):
     caps = captures(name)
-    assert len(caps) >= 3, "the test poses should be reachable"
+    assert len(caps) >= 5, "the test poses should be reachable"
     ious = [mask_iou(segment(c.rgb, c.depth, c.intr, c.T_world_cam, table_height=0.40), mask_from_ids(c))
             for c in caps]
     print(f"{name}: IoU per view {np.round(ious, 3).tolist()}")
