@@ -135,13 +135,14 @@ def table3(objects: tuple[str, ...] | None = None, n_cases: int | None = None, o
     per_object: dict[str, dict] = {}
     total = 0
     for oi, name in enumerate(objects):
+        k = OBJECT_NAMES.index(name)  # seeds follow the object, so split runs reproduce a full one
         with torch_threads(1):
             run = fit_object(name, kind="sphere", n_views=fast_or(24, 16), res=fast_or(64, 32),
-                             members=fast_or(5, 3), seconds=fit_seconds, seed=seed + oi, n_validation=1,
+                             members=fast_or(5, 3), seconds=fit_seconds, seed=seed + k, n_validation=1,
                              progress=False)
         run.renderer.close()
         renderer = GroundTruthRenderer(run.obj, CAPTURE_INTR)
-        cases = post_flip_cases(run.obj, n_cases, seed + 1000 * oi)
+        cases = post_flip_cases(run.obj, n_cases, seed + 1000 * k)
         ok_obj = 0
         for ci, case in enumerate(tqdm(cases, desc=f"table3 {name}", disable=not progress)):
             caps = render_captures(renderer, case.T_true, case.T_world_cams)
