@@ -54,8 +54,9 @@ MIN_WIDTH_M = 0.01  # narrower contacts mean the patches did not find two faces
 #: Pad centre at least this far above the table (the flip planner's limit) and this deep in the face.
 MIN_GRASP_HEIGHT_M = 0.05
 PAD_DEPTH_M = 0.025
-#: Default score threshold for ``flip_possible`` (1/m): e.g. theta 0.1 with a 6 mm depth spread.
-DEFAULT_THRESHOLD = 150.0
+#: Default score threshold for ``flip_possible`` (1/m): e.g. theta 0.2 with an 8 mm depth spread.
+#: Not calibrated against flip outcomes (every measured best grasp, G_s 75-270, flipped).
+DEFAULT_THRESHOLD = 100.0
 _U_D_FLOOR_M = 1e-4  # keeps G_s finite for a perfectly agreeing ensemble
 
 
@@ -206,8 +207,9 @@ def measure_patches(ensemble, candidates: list[GraspCandidate], patch_half: floa
     A patch is ``n_side x n_side`` parallel rays over +-``patch_half`` (along the approach axis
     and z) shot along the closing line from outside the model's cube towards the grasp centre,
     one patch per finger. Fills ``opacity`` (mean O), ``u_d`` (sqrt of the mean member depth
-    variance), the contacts and ``width`` (mean position along the closing line of each patch's
-    surface points, :func:`surface_distance` of the members' mean weights), ``center`` (their midpoint), ``theta`` (mean angle between the closing line
+    variance over the rays that hit), the contacts and ``width`` (mean position along the
+    closing line of each patch's surface points, :func:`surface_distance` of the members' mean
+    weights), ``center`` (their midpoint), ``theta`` (mean angle between the closing line
     and the normal of the plane fitted to each patch's surface points) and ``score``.
     """
     if not candidates:
@@ -236,7 +238,8 @@ def measure_patches(ensemble, candidates: list[GraspCandidate], patch_half: floa
     for i, cand in enumerate(candidates):
         c = cand.closing_axis
         cand.opacity = float(O[i].mean())
-        cand.u_d = float(np.sqrt(V[i].mean()))
+        hit = O[i] > 0.5  # rays that miss in every member agree trivially: no evidence of a surface
+        cand.u_d = float(np.sqrt(V[i][hit].mean())) if hit.any() else float("inf")
         thetas, contacts = [], []
         for k, sign in enumerate((1.0, -1.0)):
             pts = surf[i, k][np.isfinite(surf[i, k]).all(1)]
