@@ -30,9 +30,10 @@ class FitConfig:
     n_samples: int = 64  # samples per ray inside the cube
     lr: float = 0.1
     mask_weight: float = 0.1  # opacity vs mask (segmented images)
-    tv_density: float = 1e-6  # total variation added straight to the grid gradient
-    tv_colour: float = 1e-7
-    anchor: float = 0.0  # pull of unconstrained colours back to each member's initial draw
+    # total variation, added straight to the grid gradient; 0 by default: at these settings any
+    # weight large enough to matter lowered the held-out PSNR per step
+    tv_density: float = 0.0
+    tv_colour: float = 0.0
     lr_decay_steps: int = 2000  # lr halves every this many steps
     warmup_steps: int = 30  # steps before the occupancy grid follows the learned density
     occupancy_every: int = 16  # refresh the occupancy grid every this many steps
@@ -168,7 +169,6 @@ class NerfEnsemble:
             self.optimizer.zero_grad(set_to_none=False)
             loss.backward()
             self.field.add_tv_grad(cfg.tv_density, cfg.tv_colour)
-            self.field.add_anchor_grad(cfg.anchor)
             lr = cfg.lr * 0.5 ** (self.total_steps / cfg.lr_decay_steps)
             for group in self.optimizer.param_groups:
                 group["lr"] = lr

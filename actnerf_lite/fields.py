@@ -73,7 +73,6 @@ class VoxelEnsembleField(torch.nn.Module):
         # coarse occupancy (cells of 2 voxels): samples in empty cells are skipped entirely
         self.occ_res = max(resolution // 2, 2)
         self.register_buffer("occupancy", torch.ones(self.occ_res**3, dtype=torch.bool))
-        self.register_buffer("anchor", torch.empty(resolution**3, 3 * members))
         self.reset(seed)
 
     def grid(self) -> torch.Tensor:
@@ -101,7 +100,6 @@ class VoxelEnsembleField(torch.nn.Module):
             density = -5.0 + (torch.rand(R, R, R, generator=g) * 2 - 1) * 0.5
             grid[..., k] = density
             grid[..., M + 3 * k: M + 3 * k + 3] = colour.permute(1, 2, 3, 0)
-        self.anchor.copy_(self.table[:, M:])
 
     def density_grid(self, member: int | None = None) -> torch.Tensor:
         """Densities (1/m) indexed [z, y, x] of one member, or their mean when ``member`` is None."""
@@ -146,20 +144,6 @@ class VoxelEnsembleField(torch.nn.Module):
         sigma = F.softplus(out[:, :M].T) * self.sigma_scale * inside  # empty outside the cube
         rgb = torch.sigmoid(out[:, M:].view(-1, M, 3).transpose(0, 1))
         return sigma, rgb
-
-    @torch.no_grad()
-    def add_anchor_grad(self, weight: float) -> None:
-        """Pull each member's colour logits toward its own initial draw (anchored ensembles).
-
-        Adds the gradient of ``weight/2 * ||c - c_init||^2``. Where images constrain a voxel the
-        photometric gradient dominates; where none does (the never-seen underside, voxels behind a
-        surface) the colour drifts back to the member's own prior draw, so members keep
-        disagreeing there instead of sharing colour that leaked in early in training.
-        """
-        if weight <= 0:
-            return
-        M = self.members
-        self.table.grad[:, M:].add_(self.table[:, M:] - self.anchor, alpha=weight)
 
     @torch.no_grad()
     def add_tv_grad(self, weight_density: float, weight_colour: float) -> None:

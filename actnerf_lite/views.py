@@ -41,7 +41,7 @@ class GroundTruthViews:
         return len(self.poses)
 
     def save(self, path: str | Path) -> Path:
-        """Write the views to a compressed ``.npz`` (colours stored exactly as uint8)."""
+        """Write the views to a compressed ``.npz`` (colours quantised to uint8)."""
         path = Path(path)
         path.parent.mkdir(parents=True, exist_ok=True)
         np.savez_compressed(path, rgb=np.round(self.rgb * 255).astype(np.uint8), depth=self.depth,
@@ -68,10 +68,27 @@ class GroundTruthViews:
         return sheet
 
 
-class GroundTruthRenderer:
-    """Renders an object alone in a flat-lit scene, from camera poses in the object frame."""
+def box_downsample(x: np.ndarray, s: int) -> np.ndarray:
+    """Average ``s x s`` pixel blocks of an (H*s, W*s, ...) image."""
+    if s == 1:
+        return x
+    H, W = x.shape[0] // s, x.shape[1] // s
+    return x.reshape(H, s, W, s, *x.shape[2:]).mean(axis=(1, 3))
 
-    def __init__(self, obj: ObjectModel, intr: Intrinsics) -> None:
+
+class GroundTruthRenderer:
+    """Renders an object alone in a flat-lit scene, from camera poses in the object frame.
+
+    Each pixel averages ``supersample x supersample`` rendered samples (MuJoCo's offscreen
+    multisampling is off for speed), so that edges and fine texture are anti-aliased the way a
+    real camera integrates over its pixels; the mask is where the object covers at least half of
+    the pixel, and pixels outside it are black.
+    """
+
+    def __init__(self, obj: ObjectModel, intr: Intrinsics, supersample: int = 2) -> None:
+        if supersample < 1:
+            raise ValueError(f"supersample must be >= 1, got {supersample}")
+        self.supersample = supersample
         spec = mujoco.MjSpec()
         spec.modelname = f"gt_{obj.name}"
         configure_flat_lighting(spec)
@@ -82,7 +99,8 @@ class GroundTruthRenderer:
         mujoco.mj_forward(self.model, self.data)
         self.obj, self.intr = obj, intr
         self.geom_id = self.model.geom("object_visual").id
-        self._renderer = SceneRenderer(self.model, intr.height, intr.width)
+        self._renderer = SceneRenderer(self.model, intr.height * supersample, intr.width * supersample)
+        self._fine = intr.scaled(intr.width * supersample, intr.height * supersample)
 
     def render(self, T_obj_cam: np.ndarray) -> GroundTruthViews:
         """Render a (B, 4, 4) (or a single (4, 4)) stack of camera-to-object poses."""
@@ -93,12 +111,16 @@ class GroundTruthRenderer:
         rgb = np.zeros((B, H, W, 3), np.float32)
         depth = np.zeros((B, H, W), np.float32)
         mask = np.zeros((B, H, W), bool)
+        s = self.supersample
         for b, T in enumerate(poses):
             f = self._renderer.render(self.data, T, self.intr.fovy_deg)
             m = f.seg == self.geom_id
-            mask[b] = m
-            rgb[b][m] = f.rgb[m].astype(np.float32) / 255.0
-            depth[b][m] = zdepth_to_ray_depth(f.depth, self.intr)[m]
+            colour = np.where(m[..., None], f.rgb.astype(np.float32) / 255.0, 0.0)
+            d = np.where(m, zdepth_to_ray_depth(f.depth, self._fine), 0.0)
+            cover = box_downsample(m.astype(np.float32), s)
+            mask[b] = cover >= 0.5
+            rgb[b] = np.where(mask[b][..., None], box_downsample(colour, s), 0.0)  # black outside
+            depth[b] = np.where(mask[b], box_downsample(d, s) / np.maximum(cover, 1e-6), 0.0)
         return GroundTruthViews(rgb=rgb, depth=depth, mask=mask, poses=poses.copy(), intr=self.intr)
 
     def close(self) -> None:
