@@ -101,17 +101,29 @@ def render_rays(
     """
     t_near, t_far, _ = ray_box_intersect(origins, dirs, half_size)
     t, delta = sample_bins(t_near, t_far, n_samples, jitter, generator)
-    pts = (origins[:, None, :] + dirs[:, None, :] * t[..., None]).reshape(-1, 3)
+    pts = origins[:, None, :] + dirs[:, None, :] * t[..., None]
     R, N = t.shape
     occupied = getattr(field, "occupied", None)
     if occupied is None:
-        sigma, rgb = field(pts)
+        sigma, rgb = field(pts.reshape(-1, 3))
         M = sigma.shape[0]
-    else:
-        # empty-space skipping: evaluate the field only where the occupancy grid says "maybe"
-        keep = occupied(pts).nonzero()[:, 0]
-        s_kept, c_kept = field(pts[keep])
-        M = s_kept.shape[0]
-        sigma = s_kept.new_zeros(M, R * N).index_copy(1, keep, s_kept)
-        rgb = c_kept.new_zeros(M, R * N, 3).index_copy(1, keep, c_kept)
-    return composite(sigma.reshape(M, R, N), rgb.reshape(M, R, N, 3), t, delta)
+        return composite(sigma.reshape(M, R, N), rgb.reshape(M, R, N, 3), t, delta)
+    # empty-space skipping: evaluate the field only where the occupancy grid says "maybe", and
+    # composite only the rays that meet at least one such sample (the others stay empty)
+    occ = occupied(pts.reshape(-1, 3)).view(R, N)
+    live = occ.any(dim=1).nonzero()[:, 0]
+    keep = occ[live].reshape(-1).nonzero()[:, 0]
+    s_kept, c_kept = field(pts[live].reshape(-1, 3)[keep])
+    M, Rl = s_kept.shape[0], len(live)
+    sigma = s_kept.new_zeros(M, Rl * N).index_copy(1, keep, s_kept).view(M, Rl, N)
+    rgb = c_kept.new_zeros(M, Rl * N, 3).index_copy(1, keep, c_kept).view(M, Rl, N, 3)
+    part = composite(sigma, rgb, t[live], delta[live])
+    if Rl == R:
+        return part
+    return RayOutputs(
+        rgb=part.rgb.new_zeros(M, R, 3).index_copy(1, live, part.rgb),
+        depth=part.depth.new_zeros(M, R).index_copy(1, live, part.depth),
+        opacity=part.opacity.new_zeros(M, R).index_copy(1, live, part.opacity),
+        weights=part.weights.new_zeros(M, R, N).index_copy(1, live, part.weights),
+        t=t,
+    )

@@ -4,7 +4,8 @@ Measures, in one run (so the figures are comparable under the same load):
   * seconds for a 5-member ensemble to reach the target held-out PSNR (views on the trained
     hemisphere) on the Cheez-It box at 64x64 from 30 views (evaluation time excluded);
   * milliseconds to render one 64x64 view per member;
-  * seconds to score the RGB uncertainty of 300 candidate poses at 32x32 with all members;
+  * seconds to score the RGB uncertainty of 300 candidate poses at 32x32 with all members, with
+    the planner's scoring function and samples per ray;
   * the training-step time of the channel-stacked ensemble against a loop over single members.
 The machine's load average is recorded with the figures: on a busy 2-core machine everything is
 slower, so compare ratios within one run. The workcell, planner and pose-recovery benchmarks
@@ -79,6 +80,8 @@ def _stacked_vs_loop(run, steps: int = 5) -> dict:
 def run(args: argparse.Namespace) -> dict:
     from actnerf_lite.cameras import Intrinsics
     from actnerf_lite.geometry import look_at, sample_shell
+    from actnerf_lite.planning import PlannerConfig
+    from actnerf_lite.uncertainty import pose_uncertainty
 
     load_before = os.getloadavg()[0]
     res, views = fast_or(64, 32), fast_or(30, 12)
@@ -90,7 +93,7 @@ def run(args: argparse.Namespace) -> dict:
     r0 = run_.obj.view_radius
     cands = look_at(sample_shell(300, 0.8 * r0, 1.2 * r0, rng))
     small = Intrinsics(32, 32, run_.intr.fovy_deg)
-    score_s = _time(lambda: ens.render(cands, small).rgb_variance.sum((1, 2)), 1)
+    score_s = _time(lambda: pose_uncertainty(ens, cands, small, kind="rgb", n_samples=PlannerConfig().score_samples), 1)
     result = {
         "object": run_.obj.name,
         "res": res,
