@@ -21,7 +21,6 @@ BASES = {"left": np.array([-0.45, 0.0, 0.40]), "right": np.array([0.45, 0.0, 0.4
 
 @pytest.fixture(scope="module")
 def run():
-    torch.set_num_threads(1)  # 2 threads on a busy 2-core machine run ~10x slower
     return fit_object("rubiks", kind="top", n_views=6, res=16, members=3, steps=40,
                       n_validation=4, progress=False)
 

@@ -15,7 +15,6 @@ INTR = Intrinsics(12, 12, 45.0)
 
 @pytest.fixture(scope="module")
 def run():
-    torch.set_num_threads(1)  # 2 threads on a busy 2-core machine run ~10x slower
     return fit_object("rubiks", kind="top", n_views=6, res=16, members=3, steps=40,
                       n_validation=4, progress=False)
 

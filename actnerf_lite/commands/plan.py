@@ -25,8 +25,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--k", type=int, default=None, help="diverse candidates refined (default 10, fast 4)")
     p.add_argument("--refine", default="pattern", choices=["pattern", "gradient", "none"])
     p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--threads", type=int, default=1,
-                   help="torch threads (1 is fastest on a busy 2-core machine)")
+    p.add_argument("--threads", type=int, default=None,
+                   help="torch threads (default: torch's own choice; the kit waits passively, see actnerf_lite/__init__.py)")
     p.add_argument("--json", action="store_true", help="print the result as one JSON object")
 
 
@@ -43,9 +43,10 @@ def run(args: argparse.Namespace) -> dict:
         raise ValueError(f"unknown object {args.object!r}: choose one of {', '.join(OBJECT_NAMES)}")
     if args.views is not None and args.views < 1:
         raise ValueError(f"--views must be >= 1, got {args.views}")
-    if args.threads < 1:
-        raise ValueError("--threads must be >= 1")
-    torch.set_num_threads(args.threads)
+    if args.threads is not None:
+        if args.threads < 1:
+            raise ValueError("--threads must be >= 1")
+        torch.set_num_threads(args.threads)
     t0 = time.perf_counter()
     fit = fit_object(args.object, kind=args.train_views, n_views=args.views, steps=args.steps,
                      seconds=args.seconds, seed=args.seed, n_validation=4, progress=not args.json)
