@@ -3,3 +3,20 @@ import os
 
 os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
 os.environ.setdefault("MUJOCO_GL", "egl")
+
+import pytest  # noqa: E402
+
+
+@pytest.fixture(scope="session")
+def rubiks_sphere():
+    """A small, well-fitted Rubik's cube ensemble trained on views from all around (shared by the
+    grasping and pose-recovery tests)."""
+    from actnerf_lite.ensemble import FitConfig
+    from actnerf_lite.pose_recovery import torch_threads
+    from actnerf_lite.training import fit_object
+
+    with torch_threads(1):
+        run = fit_object("rubiks", kind="sphere", n_views=16, res=32, members=3, steps=120, progress=False,
+                         n_validation=1, config=FitConfig(batch_rays=2048, n_samples=32, lr_decay_steps=300))
+    run.renderer.close()
+    return run

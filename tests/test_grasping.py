@@ -7,20 +7,13 @@ import numpy as np
 import pytest
 import torch
 
-from actnerf_lite.ensemble import FitConfig
 from actnerf_lite.grasping import (MIN_OPACITY, GraspCandidate, best_grasp, choose_feasible, grasp_score,
                                    measure_patches, prune)
-from actnerf_lite.pose_recovery import torch_threads
-from actnerf_lite.training import fit_object
 
 
 @pytest.fixture(scope="module")
-def run():
-    with torch_threads(1):
-        r = fit_object("rubiks", kind="sphere", n_views=16, res=32, members=3, steps=120, progress=False,
-                       n_validation=1, config=FitConfig(batch_rays=2048, n_samples=32, lr_decay_steps=300))
-    r.renderer.close()
-    return r
+def run(rubiks_sphere):
+    return rubiks_sphere
 
 
 @pytest.fixture(scope="module")

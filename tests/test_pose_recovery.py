@@ -8,20 +8,16 @@ from scipy.spatial.transform import Rotation
 
 from actnerf_lite import geometry as geo
 from actnerf_lite.cameras import Intrinsics
-from actnerf_lite.ensemble import FitConfig
 from actnerf_lite.experiments import recovery_cameras, render_captures
 from actnerf_lite.pose_recovery import (PoseLoss, mean_field, pose_from_x, prepare_captures, reacquire,
-                                        torch_threads, x_from_pose)
-from actnerf_lite.training import fit_object
+                                        x_from_pose)
 from actnerf_lite.views import GroundTruthRenderer
 
 
 @pytest.fixture(scope="module")
-def problem():
+def problem(rubiks_sphere):
     """A fitted rubiks model, a nominal pose, the true pose 5 deg and 1 cm away, 4 captures."""
-    with torch_threads(1):
-        run = fit_object("rubiks", kind="sphere", n_views=16, res=32, members=3, steps=120, progress=False,
-                         n_validation=1, config=FitConfig(batch_rays=2048, n_samples=32, lr_decay_steps=300))
+    run = rubiks_sphere
     intr = Intrinsics(64, 64, run.intr.fovy_deg)  # captures at 64 px: 5 deg is ~1 px on a 5.7 cm cube
     T_nom = geo.make_pose(np.eye(3), [0.0, 0.0, 0.43])
     R = Rotation.from_rotvec(np.radians(5.0) * np.array([0.2, 0.3, 1.0]) / np.linalg.norm([0.2, 0.3, 1.0]))
@@ -29,7 +25,6 @@ def problem():
     cams = recovery_cameras(T_nom[:3, 3], run.obj.view_radius, 4)
     with GroundTruthRenderer(run.obj, intr) as renderer:
         caps = render_captures(renderer, T_true, cams)
-    run.renderer.close()
     return run, intr, T_nom, T_true, caps
 
 
