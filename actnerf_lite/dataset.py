@@ -14,6 +14,7 @@ import torch
 
 from actnerf_lite.cameras import Intrinsics, rays_from_poses
 from actnerf_lite.geometry import check_finite_pose, invert
+from actnerf_lite.rendering import ray_box_intersect
 
 
 @dataclass
@@ -92,8 +93,6 @@ class ViewDataset:
         """
         if not self.views:
             raise ValueError("the dataset is empty: add at least one view before fitting")
-        from actnerf_lite.rendering import ray_box_intersect
-
         chunks = []
         for v in self.views:
             o, d = rays_from_poses(v.T_obj_cam, v.intr, device)

@@ -14,8 +14,8 @@ from the MuJoCo workcell (real reachability), and measures
    search (default) and the authors' Adam gradient refinement (target >= 90 %).
 
 Prints a table and writes JSON (``--out``), with ``os.getloadavg()`` before and after: on a shared
-2-core machine timings depend on the load. Runs torch with one thread (``--threads``): with two
-threads on a busy machine the small kernels ran ~10x slower.
+2-core machine timings depend on the load. ``--threads`` overrides torch's thread count (the kit
+waits passively for OpenMP threads, see actnerf_lite/__init__.py, so the default is fine when busy).
 """
 from __future__ import annotations
 
@@ -25,6 +25,7 @@ import os
 import time
 from pathlib import Path
 
+import actnerf_lite  # noqa: F401  (before torch: passive OpenMP waiting)
 import numpy as np
 import torch
 from scipy.stats import spearmanr
@@ -100,10 +101,11 @@ def main() -> None:
     ap.add_argument("--views", type=int, default=fast_or(20, 10))
     ap.add_argument("--steps", type=int, default=fast_or(300, 120))
     ap.add_argument("--res", type=int, default=fast_or(48, 32))
-    ap.add_argument("--threads", type=int, default=1)
+    ap.add_argument("--threads", type=int, default=None)
     ap.add_argument("--out", default="benchmarks/results/bench_planner.json")
     args = ap.parse_args()
-    torch.set_num_threads(args.threads)
+    if args.threads:
+        torch.set_num_threads(args.threads)
     load_before = os.getloadavg()
     from actnerf_lite.sim.workcell import Workcell
 
