@@ -2,16 +2,21 @@
 
 A stage-by-stage rebuild of ActNeRF (Dasgupta et al.) on MuJoCo. Everything is expressed in the
 object's frame; see README.md for the module map.
+
+Importing the package sets two process-wide defaults, once, before torch or MuJoCo load (so
+import ``actnerf_lite`` before them); both respect a value the user already set:
+
+* ``OMP_WAIT_POLICY=PASSIVE``: OpenMP threads that spin while waiting made torch's small CPU
+  kernels up to ~7x slower when the two cores are shared with other processes (1.29 s vs 0.20 s
+  per training step at load 5); passive waiting costs nothing on an idle machine.
+* ``MUJOCO_GL=egl``: headless offscreen rendering (the command line checks the value).
 """
 import os as _os
 
-# OpenMP threads that spin while waiting make torch's small CPU kernels up to ~7x slower when the
-# two cores are shared with other processes (measured: 1.29 s vs 0.20 s per training step at load
-# 5). Passive waiting removes that penalty and costs nothing on an idle machine. It must be set
-# before torch is first imported, so import actnerf_lite before torch.
 _os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
+_os.environ.setdefault("MUJOCO_GL", "egl")
 
-from actnerf_lite.config import FAST, device, seed_everything  # noqa: E402
+from actnerf_lite.config import FAST, device, seed_everything  # noqa: E402  (after the defaults)
 
 __version__ = "0.1.0"
 __all__ = ["FAST", "device", "seed_everything", "__version__"]

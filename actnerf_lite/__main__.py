@@ -2,7 +2,8 @@
 
 Each command lives in ``actnerf_lite/commands/<name>.py`` and exposes ``HELP`` (one line),
 ``add_arguments(parser)`` and ``run(args)``. ``run`` returns a dict of results; with ``--json``
-the last line printed is that dict as one JSON object.
+the last line printed is that dict as one JSON object. Building the parser imports neither torch
+nor MuJoCo (each command imports what it needs inside ``run``), so ``--help`` answers at once.
 """
 from __future__ import annotations
 
@@ -11,7 +12,7 @@ import importlib
 import json
 import sys
 
-from actnerf_lite.config import ensure_mujoco_gl
+from actnerf_lite.config import GLBackendError, check_mujoco_gl
 
 #: command name -> module under actnerf_lite.commands
 COMMANDS = {
@@ -21,10 +22,6 @@ COMMANDS = {
     "plan": "plan",
     "reproduce": "reproduce",
 }
-
-
-class UserError(Exception):
-    """An error caused by the user's input; printed without a traceback."""
 
 
 def _load(name: str):
@@ -61,20 +58,15 @@ def emit(result: dict, as_json: bool) -> None:
 
 
 def main(argv: list[str] | None = None) -> int:
-    try:
-        ensure_mujoco_gl()
-    except ValueError as exc:
-        print(f"error: {exc}", file=sys.stderr)
-        return 2
-    from actnerf_lite.sim.render import GLBackendError  # imports mujoco: after the check above
     parser = build_parser()
     args = parser.parse_args(argv)
     if args.command is None:
         parser.print_help()
         return 1
     try:
+        check_mujoco_gl()
         result = args._module.run(args)
-    except (UserError, ValueError, FileNotFoundError, KeyError, GLBackendError) as exc:
+    except (ValueError, FileNotFoundError, KeyError, GLBackendError) as exc:
         msg = exc.args[0] if isinstance(exc, KeyError) and exc.args else exc
         print(f"error: {msg}", file=sys.stderr)
         return 2

@@ -17,26 +17,10 @@ from tqdm.auto import tqdm
 from actnerf_lite.cameras import Intrinsics, project_points, rays_from_poses
 from actnerf_lite.config import device as default_device
 from actnerf_lite.config import fast_or
+from actnerf_lite.configs import FitConfig
 from actnerf_lite.dataset import ViewDataset
 from actnerf_lite.fields import VoxelEnsembleField
 from actnerf_lite.rendering import RayOutputs, render_rays
-
-
-@dataclass
-class FitConfig:
-    """Optimisation settings (defaults measured on 2 CPU cores, see ``python -m actnerf_lite bench``)."""
-
-    batch_rays: int = 4096
-    n_samples: int = 64  # samples per ray inside the cube
-    lr: float = 0.1
-    mask_weight: float = 0.1  # opacity vs mask (segmented images)
-    # total variation, added straight to the grid gradient; 0 by default: at these settings any
-    # weight large enough to matter lowered the held-out PSNR per step
-    tv_density: float = 0.0
-    tv_colour: float = 0.0
-    lr_decay_steps: int = 2000  # lr halves every this many steps
-    warmup_steps: int = 30  # steps before the occupancy grid follows the learned density
-    occupancy_every: int = 16  # refresh the occupancy grid every this many steps
 
 
 @dataclass

@@ -110,7 +110,7 @@ class VoxelEnsembleField(torch.nn.Module):
     def update_occupancy(self, min_alpha: float = 0.05) -> float:
         """Mark the cells where some member's density makes one voxel at least ``min_alpha`` opaque,
         dilated by one cell so that surfaces can still move. Returns the occupied share."""
-        R, Ro = self.resolution, self.occ_res
+        Ro = self.occ_res
         thr = -math.log(1.0 - min_alpha) * self.sigma_scale  # sigma giving that alpha over a voxel
         dens = self.density_grid_all().amax(-1)[None, None]  # (1, 1, R, R, R)
         cells = F.adaptive_max_pool3d(dens, Ro) > thr

@@ -137,10 +137,10 @@ def model_point_cloud(ensemble, z: float = 0.0, intr: Intrinsics | None = None,
     poses = horizontal_cameras(ensemble, z, n_views, intr.fovy_deg)
     out = ensemble.render(poses, intr)
     o, d = rays_from_poses(poses, intr)
-    O = out.opacity.mean(0).numpy()
+    opac = out.opacity.mean(0).numpy()
     D = out.depth.mean(0).numpy()
-    keep = O > min_opacity
-    t = D[keep] / O[keep]
+    keep = opac > min_opacity
+    t = D[keep] / opac[keep]
     pts = o.numpy()[keep] + d.numpy()[keep] * t[:, None]
     var = out.depth_variance.numpy()[keep]
     eye = o.numpy()[keep]
@@ -152,7 +152,7 @@ def model_point_cloud(ensemble, z: float = 0.0, intr: Intrinsics | None = None,
         normals = vt[:, -1]
         flip = np.sum(normals * (eye - pts), 1) < 0
         normals[flip] *= -1
-    return PointCloud(pts.astype(float), normals, var, O[keep], poses)
+    return PointCloud(pts.astype(float), normals, var, opac[keep], poses)
 
 
 def generate_candidates(cloud: PointCloud, z_ref: float, height: float, n_angles: int | None = None,
@@ -230,15 +230,15 @@ def measure_patches(ensemble, candidates: list[GraspCandidate], patch_half: floa
                              with_weights=True)
     n = len(uu)
     shape = (len(candidates), 2, n)
-    O = r.opacity.mean(0).cpu().numpy().reshape(shape)
+    opac = r.opacity.mean(0).cpu().numpy().reshape(shape)
     V = r.depth.var(0, unbiased=False).cpu().numpy().reshape(shape)
     t_surf = surface_distance(r.weights.mean(0), r.t).cpu().numpy()
     with np.errstate(invalid="ignore"):
         surf = (o_np + d_np * t_surf[:, None]).reshape(*shape, 3)
     for i, cand in enumerate(candidates):
         c = cand.closing_axis
-        cand.opacity = float(O[i].mean())
-        hit = O[i] > 0.5  # rays that miss in every member agree trivially: no evidence of a surface
+        cand.opacity = float(opac[i].mean())
+        hit = opac[i] > 0.5  # rays that miss in every member agree trivially: no evidence of a surface
         cand.u_d = float(np.sqrt(V[i][hit].mean())) if hit.any() else float("inf")
         thetas, contacts = [], []
         for k, sign in enumerate((1.0, -1.0)):
@@ -253,7 +253,8 @@ def measure_patches(ensemble, candidates: list[GraspCandidate], patch_half: floa
         cand.score = float(grasp_score(cand.theta, cand.u_d))
 
 
-def prune(candidates: list[GraspCandidate], height: float) -> tuple[list[GraspCandidate], list[tuple[GraspCandidate, str]]]:
+def prune(candidates: list[GraspCandidate],
+          height: float) -> tuple[list[GraspCandidate], list[tuple[GraspCandidate, str]]]:
     """Split measured candidates into kept and pruned-with-reason (first failing rule)."""
     kept, pruned = [], []
     for cand in candidates:

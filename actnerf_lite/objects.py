@@ -24,14 +24,10 @@ from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Callable
 
+import mujoco
 import numpy as np
 import trimesh
 from PIL import Image, ImageDraw, ImageFont
-
-from actnerf_lite.config import ensure_mujoco_gl
-
-ensure_mujoco_gl()  # must happen before mujoco is first imported
-import mujoco  # noqa: E402
 
 OBJECT_NAMES: tuple[str, ...] = ("basket", "cheezit", "mug", "rubiks", "spam")
 

@@ -33,9 +33,17 @@ from scipy.spatial.transform import Rotation
 
 from actnerf_lite import uncertainty as unc
 from actnerf_lite.cameras import Intrinsics, project_points, rays_from_pose_tensor
-from actnerf_lite.config import fast_or
-from actnerf_lite.geometry import (angle_between_deg, check_finite_pose, flip_transform, invert,
-                                   look_at, quat_distance, quat_wxyz_from_matrix, sample_shell)
+from actnerf_lite.configs import PlannerConfig
+from actnerf_lite.geometry import (
+    angle_between_deg,
+    check_finite_pose,
+    flip_transform,
+    invert,
+    look_at,
+    quat_distance,
+    quat_wxyz_from_matrix,
+    sample_shell,
+)
 
 #: Eq. (8) weights as in the authors' code: Gamma = 0.5 (q_dist + 7 t_dist) / 8.
 ALPHA_1: float = 0.0625
@@ -140,27 +148,6 @@ def shell_radius(dataset=None, minimum: float = MIN_SHELL_RADIUS) -> float:
 
 
 # ---------------------------------------------------------------------------------- settings
-@dataclass
-class PlannerConfig:
-    """Search settings (defaults: method.md; fast mode shrinks them)."""
-
-    n_candidates: int = field(default_factory=lambda: fast_or(300, 64))
-    k: int = field(default_factory=lambda: fast_or(10, 4))
-    min_sep_deg: float = 40.0
-    shell: tuple[float, float] = (0.8, 1.2)
-    score_res: int = field(default_factory=lambda: fast_or(20, 12))  # px, square candidate renders
-    score_samples: int = field(default_factory=lambda: fast_or(32, 24))  # samples per ray
-    norm_poses: int = field(default_factory=lambda: fast_or(64, 24))
-    border_margin: float = 0.04  # share of the image width kept free around the object
-    refine: str = "pattern"  # "pattern", "gradient" or "none"
-    refine_iters: int = field(default_factory=lambda: fast_or(6, 2))  # pattern-search iterations
-    grad_steps: int = 60
-    grad_patience: int = 12
-    grad_lr: float = 3e-3
-    kind: str = "rgb"
-    flip_axis: str = "x"
-
-
 # ---------------------------------------------------------------------------------- results
 @dataclass
 class BranchResult:

@@ -25,12 +25,12 @@ import os
 import time
 from pathlib import Path
 
-import actnerf_lite  # noqa: F401  (before torch: passive OpenMP waiting)
 import numpy as np
 import torch
 from scipy.stats import spearmanr
 from tqdm.auto import tqdm
 
+import actnerf_lite  # noqa: F401  (before torch: passive OpenMP waiting)
 from actnerf_lite import geometry as geo
 from actnerf_lite import planning as pl
 from actnerf_lite import uncertainty as unc
@@ -75,7 +75,7 @@ def state_for_seed(base: pl.RobotState, seed: int, r0: float) -> pl.RobotState:
     rng = np.random.default_rng(1000 + seed)
     c = base.T_world_obj[:3, 3]
     cams = {}
-    for arm, T in base.arm_cameras.items():
+    for arm, _T in base.arm_cameras.items():
         side = np.sign(base.arm_bases[arm][0]) if base.arm_bases else 1.0
         az = np.radians(rng.uniform(-60, 60)) + (0.0 if side > 0 else np.pi)
         el = np.radians(rng.uniform(35, 85))
@@ -155,7 +155,8 @@ def main() -> None:
         rows.append(row)
     wc.close()
 
-    sees = lambda r, tag: bool(r[f"{tag}_below"] or r[f"{tag}_kind"] == "flip")
+    def sees(r, tag):
+        return bool(r[f"{tag}_below"] or r[f"{tag}_kind"] == "flip")
     summary = {
         "object": args.object, "fit_seconds": fit_s, "reach_map_seconds": reach_map_s, "r0": r0,
         "config": {k: v for k, v in cfg.__dict__.items()},
@@ -176,11 +177,13 @@ def main() -> None:
     for s in scoring:
         print(f"{s['res']:>4} {s['samples']:>7} {s['ms_per_pose']:>8.1f} {s['spearman_vs_48px']:>9.3f}")
     print("\nper seed: no flip | flip allowed")
-    print(f"{'seed':>4} {'s':>6} {'elev':>6} {'below':>5} | {'s':>6} {'kind':>5} {'elev':>6} {'L_move':>7} {'L_flip':>7}")
+    print(f"{'seed':>4} {'s':>6} {'elev':>6} {'below':>5} | "
+          f"{'s':>6} {'kind':>5} {'elev':>6} {'L_move':>7} {'L_flip':>7}")
     for r in rows:
         print(f"{r['seed']:>4} {r['noflip_seconds']:>6.1f} {r['noflip_elev_deg']:>6.1f} {str(r['noflip_below']):>5} | "
               f"{r['flip_seconds']:>6.1f} {r['flip_kind']:>5} {r['flip_elev_deg']:>6.1f} "
-              f"{r['move_branch_L']:>7.3f} {r['flip_branch_L'] if r['flip_branch_L'] is not None else float('nan'):>7.3f}")
+              f"{r['move_branch_L']:>7.3f} "
+              f"{r['flip_branch_L'] if r['flip_branch_L'] is not None else float('nan'):>7.3f}")
     print()
     for k, v in summary.items():
         if k != "config":

@@ -7,8 +7,15 @@ import numpy as np
 import pytest
 import torch
 
-from actnerf_lite.grasping import (MIN_OPACITY, GraspCandidate, best_grasp, choose_feasible, grasp_score,
-                                   measure_patches, prune)
+from actnerf_lite.grasping import (
+    MIN_OPACITY,
+    GraspCandidate,
+    best_grasp,
+    choose_feasible,
+    grasp_score,
+    measure_patches,
+    prune,
+)
 
 
 @pytest.fixture(scope="module")

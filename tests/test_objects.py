@@ -9,8 +9,15 @@ import pytest
 
 from actnerf_lite.cameras import Intrinsics
 from actnerf_lite.geometry import look_at
-from actnerf_lite.objects import (OBJECT_NAMES, FLAT_AMBIENT, OBJECT_EMISSION, add_object_to_spec,
-                                  configure_flat_lighting, load_object, mujoco)
+from actnerf_lite.objects import (
+    FLAT_AMBIENT,
+    OBJECT_EMISSION,
+    OBJECT_NAMES,
+    add_object_to_spec,
+    configure_flat_lighting,
+    load_object,
+    mujoco,
+)
 from actnerf_lite.views import GroundTruthRenderer, canonical_poses
 
 STATED = {  # x, y, z in metres

@@ -3,7 +3,6 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-import torch
 
 from actnerf_lite import geometry as geo
 from actnerf_lite import planning as pl
@@ -48,7 +47,8 @@ def test_move_cost_hand_computed():
     B = A.copy()
     B[:3, 3] += [0.0, 0.1, 0.0]  # 10 cm, same orientation: alpha_2 * 0.1
     assert pl.move_cost(A, B) == pytest.approx(0.4375 * 0.1)
-    Rz = lambda deg: geo.make_pose(geo.Rotation.from_euler("z", deg, degrees=True).as_matrix(), np.zeros(3))
+    def Rz(deg):
+        return geo.make_pose(geo.Rotation.from_euler("z", deg, degrees=True).as_matrix(), np.zeros(3))
     # 90 degrees: <q1, q2> = cos 45 deg, 1 - <q1,q2>^2 = 0.5 -> alpha_1 * 0.5
     assert pl.move_cost(np.eye(4), Rz(90)) == pytest.approx(0.0625 * 0.5)
     assert pl.move_cost(np.eye(4), Rz(180)) == pytest.approx(0.0625)  # opposite: the maximum

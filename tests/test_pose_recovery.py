@@ -9,8 +9,7 @@ from scipy.spatial.transform import Rotation
 from actnerf_lite import geometry as geo
 from actnerf_lite.cameras import Intrinsics
 from actnerf_lite.experiments import recovery_cameras, render_captures
-from actnerf_lite.pose_recovery import (PoseLoss, mean_field, pose_from_x, prepare_captures, reacquire,
-                                        x_from_pose)
+from actnerf_lite.pose_recovery import PoseLoss, mean_field, pose_from_x, prepare_captures, reacquire, x_from_pose
 from actnerf_lite.views import GroundTruthRenderer
 
 

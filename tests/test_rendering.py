@@ -8,7 +8,7 @@ import pytest
 import torch
 import torch.nn.functional as F
 
-from actnerf_lite.cameras import Intrinsics, rays_from_poses, zdepth_to_ray_depth, ray_depth_to_zdepth
+from actnerf_lite.cameras import Intrinsics, ray_depth_to_zdepth, rays_from_poses, zdepth_to_ray_depth
 from actnerf_lite.fields import VoxelEnsembleField, trilinear
 from actnerf_lite.geometry import look_at
 from actnerf_lite.rendering import composite, ray_box_intersect, render_rays

@@ -1,18 +1,23 @@
 """Ground-truth rendering and pose sets: masks, depth accuracy, pose invariance, GL errors, speed."""
 from __future__ import annotations
 
-
 import numpy as np
 import pytest
+from scipy.spatial.transform import Rotation
 
 from actnerf_lite.cameras import Intrinsics
 from actnerf_lite.geometry import elevation_deg, look_at, make_pose
 from actnerf_lite.objects import add_object_to_spec, configure_flat_lighting, load_object, mujoco
 from actnerf_lite.sim import render as render_mod
 from actnerf_lite.sim.render import SceneRenderer, add_render_camera
-from actnerf_lite.views import (GroundTruthRenderer, GroundTruthViews, canonical_poses, exposed_mask,
-                                training_poses, validation_poses)
-from scipy.spatial.transform import Rotation
+from actnerf_lite.views import (
+    GroundTruthRenderer,
+    GroundTruthViews,
+    canonical_poses,
+    exposed_mask,
+    training_poses,
+    validation_poses,
+)
 
 INTR = Intrinsics(64, 64, 45.0)
 
@@ -82,7 +87,8 @@ def test_colour_is_pose_invariant(cube, cube_renderer):
     b = (f.rgb[m].astype(np.float32) / 255.0).mean(axis=0)
     np.testing.assert_allclose(a, b, atol=2 / 255)
     # And with a camera rolled about its axis and tilted, the face's texel colours stay the same.
-    tilted = look_at(np.array([d, 0.05, 0.05])) @ make_pose(Rotation.from_euler("z", 30, degrees=True).as_matrix(), np.zeros(3))
+    roll = make_pose(Rotation.from_euler("z", 30, degrees=True).as_matrix(), np.zeros(3))
+    tilted = look_at(np.array([d, 0.05, 0.05])) @ roll
     c = cube_renderer.render(tilted)
     assert np.abs(c.rgb[0][c.mask[0]].mean(0) - a).max() < 0.15
 

@@ -11,8 +11,7 @@ import pytest
 from actnerf_lite import geometry as geo
 from actnerf_lite.sim.arms import HOME, site_pose
 from actnerf_lite.sim.truth import Truth
-from actnerf_lite.sim.workcell import (SIGMA_POS_M, SIGMA_ROT_DEG, Workcell, apply_pose_noise,
-                                       sample_pose_noise)
+from actnerf_lite.sim.workcell import SIGMA_POS_M, SIGMA_ROT_DEG, Workcell, apply_pose_noise, sample_pose_noise
 
 
 @pytest.fixture(scope="module")

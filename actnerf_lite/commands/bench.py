@@ -19,9 +19,6 @@ import os
 import time
 from pathlib import Path
 
-import numpy as np
-import torch
-
 from actnerf_lite.config import fast_or
 
 HELP = "Benchmark the NeRF ensemble: time to a PSNR target, render time, candidate scoring time."
@@ -30,7 +27,8 @@ HELP = "Benchmark the NeRF ensemble: time to a PSNR target, render time, candida
 def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--object", default="cheezit")
     p.add_argument("--target-psnr", type=float, default=27.0)
-    p.add_argument("--max-seconds", type=float, default=None, help="give up after this much training (default 120, fast 10)")
+    p.add_argument("--max-seconds", type=float, default=None,
+                   help="give up after this much training (default 120, fast 10)")
     p.add_argument("--out", default="runs/bench", help="folder for bench.json")
     p.add_argument("--json", action="store_true")
 
@@ -78,6 +76,9 @@ def _stacked_vs_loop(run, steps: int = 5) -> dict:
 
 
 def run(args: argparse.Namespace) -> dict:
+    import numpy as np
+    import torch
+
     from actnerf_lite.cameras import Intrinsics
     from actnerf_lite.geometry import look_at, sample_shell
     from actnerf_lite.planning import PlannerConfig
@@ -124,7 +125,8 @@ def _print_table(r: dict) -> None:
     reached = r["seconds_to_target"]
     rows = [
         (f"seconds to {r['target_psnr_exposed']:.0f} dB (exposed, {r['res']}px, {r['views']} views)",
-         f"{reached:.1f}" if reached else f"not reached: {r['final_psnr_exposed']:.2f} dB after {r['psnr_history'][-1][0]:.0f} s"),
+         f"{reached:.1f}" if reached
+         else f"not reached: {r['final_psnr_exposed']:.2f} dB after {r['psnr_history'][-1][0]:.0f} s"),
         ("ms per view per member", f"{r['ms_per_view_per_member']:.1f}"),
         ("seconds to score 300 candidates at 32px", f"{r['seconds_score_300_candidates_32px']:.2f}"),
         ("step time, loop / channel-stacked", f"{r['loop_over_stacked']:.2f}x"),

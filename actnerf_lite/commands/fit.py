@@ -28,7 +28,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--members", type=int, default=5, help="ensemble size M")
     p.add_argument("--seconds", type=float, default=None, help="training wall-clock budget (default 45, fast 8)")
     p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--out", default=None, help="folder for the model, metrics and pictures (default runs/fit_<object>_s<seed>)")
+    p.add_argument("--out", default=None,
+                   help="folder for the model, metrics and pictures (default runs/fit_<object>_s<seed>)")
     p.add_argument("--json", action="store_true", help="print the results as one JSON object on the last line")
 
 
@@ -97,7 +98,8 @@ def _save_picture(fit, var: np.ndarray, path: Path) -> None:
         ax[0, j].imshow(fit.validation.rgb[i])
         ax[1, j].imshow(np.clip(mean[j], 0, 1))
         ax[2, j].imshow(var[i], cmap="inferno", vmin=0, vmax=max(var.max(), 1e-6))
-        ax[0, j].set_title(f"elev {np.degrees(np.arcsin(fit.validation.poses[i, 2, 3] / np.linalg.norm(fit.validation.poses[i, :3, 3]))):.0f}°", fontsize=8)
+        p = fit.validation.poses[i, :3, 3]
+        ax[0, j].set_title(f"elev {np.degrees(np.arcsin(p[2] / np.linalg.norm(p))):.0f}°", fontsize=8)
     for a in ax.ravel():
         a.axis("off")
     for r, name in enumerate(["truth", "ensemble mean", "RGB variance"]):

@@ -26,7 +26,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--refine", default="pattern", choices=["pattern", "gradient", "none"])
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--threads", type=int, default=None,
-                   help="torch threads (default: torch's own choice; the kit waits passively, see actnerf_lite/__init__.py)")
+                   help="torch threads (default: torch's own choice; the kit waits passively, "
+                        "see actnerf_lite/__init__.py)")
     p.add_argument("--json", action="store_true", help="print the result as one JSON object")
 
 

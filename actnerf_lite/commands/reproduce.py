@@ -5,13 +5,17 @@ from __future__ import annotations
 import argparse
 import os
 
-from actnerf_lite.experiments import TABLES
+#: The tables ``reproduce`` knows: name -> one-line help (the functions live in
+#: :data:`actnerf_lite.experiments.TABLES`, imported only when one runs).
+TABLE_HELP: dict[str, str] = {
+    "table3": "pose re-acquisition success per optimiser, single vs multi-image (Table III)",
+}
 
-HELP = "reproduce a table of the paper (" + ", ".join(TABLES) + "), writing Markdown and CSV"
+HELP = "reproduce a table of the paper (" + ", ".join(TABLE_HELP) + "), writing Markdown and CSV"
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("table", choices=sorted(TABLES), help="; ".join(f"{k}: {v[1]}" for k, v in TABLES.items()))
+    parser.add_argument("table", choices=sorted(TABLE_HELP), help="; ".join(f"{k}: {v}" for k, v in TABLE_HELP.items()))
     parser.add_argument("--fast", action="store_true", help="small smoke version (same as ACTNERF_FAST=1)")
     parser.add_argument("--objects", nargs="+", default=None, metavar="NAME",
                         help="objects to use (default: all five; fast: cheezit)")
@@ -24,6 +28,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 def run(args: argparse.Namespace) -> dict:
     if args.fast:
         os.environ["ACTNERF_FAST"] = "1"
+    from actnerf_lite.experiments import TABLES
+
     fn, _ = TABLES[args.table]
     result = fn(objects=tuple(args.objects) if args.objects else None, n_cases=args.cases,
                 out_dir=args.out, seed=args.seed)

@@ -8,14 +8,11 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-from actnerf_lite.config import ensure_mujoco_gl
+import mink
+import mujoco
+import numpy as np
 
-ensure_mujoco_gl()  # before mujoco is first imported
-import mink  # noqa: E402
-import mujoco  # noqa: E402
-import numpy as np  # noqa: E402
-
-from actnerf_lite import geometry as geo  # noqa: E402
+from actnerf_lite import geometry as geo
 
 #: Home posture (this model's q6 is the real Panda's q6 minus pi/2).
 HOME = np.array([0.0, -0.785, 0.0, -2.356, 0.0, 0.0, 0.785])

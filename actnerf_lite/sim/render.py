@@ -13,13 +13,11 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+import mujoco
 import numpy as np
 
-from actnerf_lite.config import ensure_mujoco_gl
+from actnerf_lite.config import GLBackendError
 from actnerf_lite.geometry import check_finite_pose, quat_wxyz_from_matrix
-
-ensure_mujoco_gl()  # must happen before mujoco is first imported
-import mujoco  # noqa: E402
 
 #: Name of the world camera the renderer moves around.
 RENDER_CAMERA = "actnerf_render_camera"
@@ -30,10 +28,6 @@ _NO_GL_HELP = (
     "libEGL / Mesa (Debian/Ubuntu: `apt-get install libegl1 libgl1-mesa-dri`); on this kind of "
     "machine only egl works, osmesa and glfw do not."
 )
-
-
-class GLBackendError(RuntimeError):
-    """No OpenGL backend could render offscreen (see the message for what to install or set)."""
 
 
 @dataclass

@@ -20,19 +20,33 @@ import os
 import time
 from dataclasses import asdict, dataclass
 
-from actnerf_lite.config import ensure_mujoco_gl, fast_or
+import mujoco
+import numpy as np
+from scipy.spatial.transform import Rotation
 
-ensure_mujoco_gl()  # before mujoco is first imported
-import mujoco  # noqa: E402
-import numpy as np  # noqa: E402
-from scipy.spatial.transform import Rotation  # noqa: E402
-
-from actnerf_lite import geometry as geo  # noqa: E402
-from actnerf_lite.cameras import Intrinsics  # noqa: E402
-from actnerf_lite.sim.render import SceneRenderer, add_render_camera  # noqa: E402
-from actnerf_lite.sim.arms import (  # noqa: E402
-    FINGER_OPEN, HOME, PARK, PEAK_SPEED, POS_TOL_M, ROT_TOL_DEG, ArmHandles, ArmIK, CollisionChecker, IKResult,
-    ReachGrid, in_subtree, interpolate_map, min_jerk_duration, min_jerk_path, seed_postures, site_pose)
+from actnerf_lite import geometry as geo
+from actnerf_lite.cameras import Intrinsics
+from actnerf_lite.config import fast_or
+from actnerf_lite.sim.arms import (
+    FINGER_OPEN,
+    HOME,
+    PARK,
+    PEAK_SPEED,
+    POS_TOL_M,
+    ROT_TOL_DEG,
+    ArmHandles,
+    ArmIK,
+    CollisionChecker,
+    IKResult,
+    ReachGrid,
+    in_subtree,
+    interpolate_map,
+    min_jerk_duration,
+    min_jerk_path,
+    seed_postures,
+    site_pose,
+)
+from actnerf_lite.sim.render import SceneRenderer, add_render_camera
 
 ARM_NAMES: tuple[str, str] = ("left", "right")
 CAMERA_FOVY_DEG = 45.0
@@ -263,7 +277,6 @@ class Workcell:
 
     def __init__(self, object_name: str = "cheezit", seed: int = 0, timestep: float = 0.005,
                  image_size: int | None = None, layout: Layout = Layout(), obj=None):
-        ensure_mujoco_gl()
         self.layout = layout
         self.obj = obj if obj is not None else _objects_api().load_object(object_name)
         self.object_name = getattr(self.obj, "name", object_name)
@@ -304,7 +317,7 @@ class Workcell:
         mujoco.mj_resetData(self.model, self.data)
         self._commanded = {a: PARK.copy() for a in ARM_NAMES}
         self._fingers = {a: FINGER_OPEN for a in ARM_NAMES}
-        for a, h in self.arms.items():
+        for _a, h in self.arms.items():
             self.data.qpos[h.qpos] = PARK
             self.data.qpos[h.finger_qpos] = FINGER_OPEN
         T = self.placement_pose(yaw_deg, offset_xy)
