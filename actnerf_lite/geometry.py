@@ -141,14 +141,12 @@ def angle_between_deg(a: ArrayLike, b: ArrayLike) -> np.ndarray:
 
 def quat_wxyz_from_matrix(R: ArrayLike) -> np.ndarray:
     """MuJoCo-order quaternion (w, x, y, z) of a rotation matrix (or a stack)."""
-    q = Rotation.from_matrix(np.asarray(R, float)).as_quat()  # x, y, z, w
-    return np.roll(q, 1, axis=-1)
+    return Rotation.from_matrix(np.asarray(R, float)).as_quat(scalar_first=True)
 
 
 def matrix_from_quat_wxyz(q: ArrayLike) -> np.ndarray:
     """Rotation matrix of a MuJoCo-order quaternion (w, x, y, z)."""
-    q = np.asarray(q, float)
-    return Rotation.from_quat(np.roll(q, -1, axis=-1)).as_matrix()
+    return Rotation.from_quat(np.asarray(q, float), scalar_first=True).as_matrix()
 
 
 def quat_distance(q1: ArrayLike, q2: ArrayLike) -> np.ndarray:

@@ -290,8 +290,8 @@ def workcell_check(workcell) -> Callable[[Any], str]:
     planner = FlipPlanner(workcell)
 
     def check(grasp) -> str:
-        plan = planner.plan(grasp)
-        return plan if isinstance(plan, str) else ""
+        plan = planner.plan(grasp)  # a FlipPlan with ok / reason
+        return "" if plan.ok else plan.reason
 
     return check
 

@@ -112,7 +112,7 @@ class RobotState:
 
         return cls(T_world_obj=workcell.believed_object_pose,
                    arm_cameras={a: workcell.camera_pose(a) for a in ARM_NAMES},
-                   reachable=lambda P: np.asarray(workcell.reachable(P, budget_s=reach_budget_s), bool),
+                   reachable=lambda P: np.asarray(workcell.reachable(P, max_ik=int(reach_budget_s)), bool),
                    arm_bases={a: workcell.layout.base_pose(a)[:3, 3] for a in ARM_NAMES},
                    flip_possible=flip_possible, verify=verify)
 

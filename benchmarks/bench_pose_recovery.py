@@ -86,7 +86,7 @@ def bench_grasp(objects: list[str], placements: int, steps: int, feasible: bool 
                 results.append({"yaw_deg": yaw, "success": False, "reason": "no executable grasp"})
                 continue
             r = wc.flip(choice.best.to_sim_grasp())
-            results.append({"yaw_deg": yaw, "success": r.success, "reason": r.reason, "score": choice.best.score,
+            results.append({"yaw_deg": yaw, "success": r.ok, "reason": r.reason, "score": choice.best.score,
                             "closing_axis": choice.best.closing_axis.tolist(),
                             "rot_err_deg": r.rot_err_deg, "pos_err_m": r.pos_err_m})
         wc.close()

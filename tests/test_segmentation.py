@@ -20,7 +20,7 @@ OFFSETS = [(-0.22, 0.05, 0.22), (0.25, -0.10, 0.20), (-0.28, -0.12, 0.06), (0.24
 def captures(name: str, n_random: int = 4):
     """Noisy wrist-camera captures of one object from fixed and seeded random shell views, each
     from a freshly reset workcell (a sweep from one view to the next can push the object)."""
-    wc = workcell.Workcell(name, seed=1, image_size=64)
+    wc = workcell.Workcell(name, seed=1, image_size=64, pose_noise=True)  # robust to 7 mm / 3 deg pose errors
     try:
         c = wc.believed_object_pose[:3, 3]
         rng = np.random.default_rng(len(name))
@@ -31,7 +31,7 @@ def captures(name: str, n_random: int = 4):
             wc.reset()
             mr = wc.move(geo.look_at(c + np.asarray(off), c))
             if mr.ok:
-                out.append(wc.capture(noise=True))
+                out.append(wc.capture())
         return out
     finally:
         wc.close()

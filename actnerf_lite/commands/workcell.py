@@ -1,7 +1,7 @@
 """``python -m actnerf_lite workcell {reach,flip,show}``: the dual-Franka workcell from the shell.
 
-* ``reach --radius R``: reachable share of the view shell (300 poses, elevation 10-90 degrees)
-  per arm and for either arm.
+* ``reach --radius R [--method ik|map]``: reachable share of the view shell (300 poses, elevation
+  10-90 degrees) per arm and for either arm, by IK for every pose or from the cached map.
 * ``flip --object NAME --trials N [--seed K]``: flip success rate over random placements, the
   orientation/position error of each trial against the intended flip, seconds per flip.
 * ``show --object NAME --html FILE``: a standalone Meshcat page of the workcell.
@@ -20,7 +20,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     reach.add_argument("--radius", type=float, default=0.4, help="shell radius around the object centre, m")
     reach.add_argument("--object", default="cheezit", help="object on the table (sets the centre height)")
     reach.add_argument("--poses", type=int, default=300, help="number of shell poses")
-    reach.add_argument("--fast", action="store_true", help="use the map query instead of IK for every pose")
+    reach.add_argument("--method", choices=("ik", "map"), default="ik",
+                       help="ik: solve IK (+ clearance check) for every pose; map: ask the cached reachability map")
     flip = sub.add_parser("flip", help="flip success rate over random placements")
     flip.add_argument("--object", default="cheezit")
     flip.add_argument("--trials", type=int, default=10)
@@ -34,28 +35,32 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> dict:
-    from actnerf_lite.sim.workcell import Workcell, reachable_share
+    from actnerf_lite.sim.workcell import Workcell
 
     if args.action == "reach":
+        from actnerf_lite.sim.reach import reachable_share
+
         if not 0.05 <= args.radius <= 2.0:
             raise ValueError(f"--radius must be between 0.05 and 2 m, got {args.radius}")
+        if args.poses < 1:
+            raise ValueError(f"--poses must be at least 1, got {args.poses}")
         wc = Workcell(args.object)
         t0 = time.perf_counter()
-        share = reachable_share(wc, args.radius, args.poses, exact=not args.fast)
+        share = reachable_share(wc, args.radius, args.poses, method=args.method)
         return {"radius_m": args.radius, "object": wc.object_name, "poses": args.poses,
-                "method": "map" if args.fast else "ik", **{f"share_{k}": v for k, v in share.items()},
+                "method": args.method, **{f"share_{k}": v for k, v in share.items()},
                 "seconds": time.perf_counter() - t0}
     if args.action == "flip":
-        from actnerf_lite.sim.flip import flip_trials
+        from actnerf_lite.sim.trials import flip_trials
 
         if args.trials < 1:
             raise ValueError("--trials must be at least 1")
         out = flip_trials(args.object, args.trials, args.seed, max_yaw_deg=args.max_yaw)
         if not args.json:
             for r in out["per_trial"]:
-                print(f"trial {r['trial']:2d} yaw {r['yaw_deg']:+6.1f}  {'ok  ' if r['success'] else 'FAIL'} "
+                print(f"trial {r['trial']:2d} yaw {r['yaw_deg']:+6.1f}  {'ok  ' if r['ok'] else 'FAIL'} "
                       f"rot {r['rot_err_deg']:6.2f} deg  pos {1000 * r['pos_err_m']:6.1f} mm  "
-                      f"{r['seconds_wall']:.2f} s  {r['reason'] if not r['success'] else ''}")
+                      f"{r['seconds_wall']:.2f} s  {r['reason'] if not r['ok'] else ''}")
             out = {k: v for k, v in out.items() if k != "per_trial"}
         return out
     if args.action == "show":

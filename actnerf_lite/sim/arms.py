@@ -1,11 +1,12 @@
-"""Arms: joint handles, inverse kinematics with mink, collision checks, min-jerk trajectories,
-and the reachability map over the view shell.
+"""Arms: the Panda's constants, joint handles, inverse kinematics with mink, clearance checks and
+min-jerk trajectories.
 
 IK runs on a small model holding one arm and the table (fast: ~9 DoF), then the solution is
-checked for collisions in the full workcell model (other arm, table, object at its believed pose).
+checked for clearance in the full workcell model (other arm, table, object at its believed pose).
 """
 from __future__ import annotations
 
+import copy
 from dataclasses import dataclass
 
 import mink
@@ -13,13 +14,17 @@ import mujoco
 import numpy as np
 
 from actnerf_lite import geometry as geo
+from actnerf_lite.sim.scene import in_subtree
 
 #: Home posture (this model's q6 is the real Panda's q6 minus pi/2).
 HOME = np.array([0.0, -0.785, 0.0, -2.356, 0.0, 0.0, 0.785])
 #: Parked posture of the idle arm: home turned away (q1 = 1.5).
 PARK = HOME.copy()
 PARK[0] = 1.5
-FINGER_OPEN = 0.04
+#: The Panda's gripper: the fingers open 4 cm each (8 cm between the pads); a finger command is the
+#: opening of one finger (0.04 open, 0 closed).
+MAX_OPENING_M = 0.08
+FINGER_OPEN = MAX_OPENING_M / 2
 #: Speed used to time trajectories (rad/s, peak of the min-jerk profile): about half of what the
 #: damped, force-limited servos follow (~0.9-1.2 rad/s).
 PEAK_SPEED = 0.5
@@ -59,7 +64,8 @@ class ArmHandles:
     """Indices of one arm's parts in the full workcell model."""
 
     name: str
-    qpos: np.ndarray  # 7 arm joints
+    joints: np.ndarray  # ids of the 7 arm joints
+    qpos: np.ndarray  # their qpos addresses
     dof: np.ndarray
     act: np.ndarray  # 7 position servos
     finger_act: np.ndarray  # 2 finger servos
@@ -73,7 +79,7 @@ class ArmHandles:
     @classmethod
     def from_model(cls, model: mujoco.MjModel, arm: str) -> "ArmHandles":
         p = f"{arm}/"
-        jid = [model.joint(f"{p}robot:panda0_joint{i}").id for i in range(1, 8)]
+        jid = np.array([model.joint(f"{p}robot:panda0_joint{i}").id for i in range(1, 8)])
         fj = [model.joint(f"{p}robot:panda0_finger_joint{i}").id for i in (1, 2)]
         root = model.body(f"{p}panda0_link0").id
         bodies = [b for b in range(model.nbody) if in_subtree(model, b, root)]
@@ -81,6 +87,7 @@ class ArmHandles:
         geoms = np.array([g for g in range(model.ngeom) if model.geom_bodyid[g] in bodies])
         return cls(
             name=arm,
+            joints=jid,
             qpos=model.jnt_qposadr[jid].copy(),
             dof=model.jnt_dofadr[jid].copy(),
             act=np.array([model.actuator(f"{p}panda0_joint{i}").id for i in range(1, 8)]),
@@ -94,13 +101,36 @@ class ArmHandles:
         )
 
 
-def in_subtree(model: mujoco.MjModel, body: int, root: int) -> bool:
-    """Whether ``body`` is ``root`` or one of its descendants."""
-    while body > 0:
-        if body == root:
-            return True
-        body = model.body_parentid[body]
-    return False
+def sweep_radii(model: mujoco.MjModel, arm: ArmHandles) -> np.ndarray:
+    """For each of the 7 joints, an upper bound (m) on the distance from its axis to any point of
+    the arm's collision geoms beyond it, valid in every configuration.
+
+    A point of the arm then moves at most ``sum_i |dq_i| * R_i`` along a straight joint-space
+    segment ``dq``: that bounds the spacing of the configurations a path check must test. The bound
+    chains the (constant) distances between consecutive joint anchors, the distance from a geom's
+    last joint anchor to its centre, its bounding radius, and the finger travel.
+    """
+    data = mujoco.MjData(model)
+    mujoco.mj_kinematics(model, data)
+    anchors = data.xanchor[arm.joints]
+    chain = np.linalg.norm(np.diff(anchors, axis=0), axis=1)  # |a_{j+1} - a_j|, constant
+    body_joint = {int(model.jnt_bodyid[j]): k for k, j in enumerate(arm.joints)}
+    fingers = set(arm.finger_geoms.tolist())
+    radii = np.zeros(7)
+    for g in arm.geoms:
+        if model.geom_contype[g] == 0 and model.geom_conaffinity[g] == 0:
+            continue  # visual only
+        b = int(model.geom_bodyid[g])
+        while b > 0 and b not in body_joint:
+            b = int(model.body_parentid[b])
+        if b <= 0:
+            continue  # the base: never moves
+        k = body_joint[b]
+        reach = np.linalg.norm(data.geom_xpos[g] - anchors[k]) + model.geom_rbound[g]
+        reach += FINGER_OPEN if g in fingers else 0.0
+        for i in range(k + 1):
+            radii[i] = max(radii[i], chain[i:k].sum() + reach)
+    return radii
 
 
 def site_pose(data: mujoco.MjData, site: int) -> np.ndarray:
@@ -115,11 +145,13 @@ def gaze_error_deg(T_a: np.ndarray, T_b: np.ndarray) -> float:
 
 # --------------------------------------------------------------------------- IK with mink
 class ArmIK:
-    """Differential IK (mink + daqp) of one arm's wrist-camera site.
+    """Differential IK (mink + daqp) of one arm's wrist-camera site (or another site of link7).
 
     ``roll_free=True`` (camera views): a position task plus a look-at task toward the point the
     target pose looks at, so the roll about the optical axis is left free (more poses reach).
-    ``roll_free=False`` (grasping): a full 6-D frame task on the site.
+    ``roll_free=False`` (grasping): a full 6-D frame task on the site. Every solve and every
+    forward kinematics call starts from the same full configuration (the model's ``qpos0`` with
+    the arm's joints set), so results do not depend on what was solved before.
     """
 
     def __init__(self, model: mujoco.MjModel, arm: str, site: str = "wrist_cam",
@@ -130,6 +162,7 @@ class ArmIK:
         self.site = f"{arm}/{site}"
         self.site_id = model.site(self.site).id
         self.config = mink.Configuration(model)
+        self.q_base = model.qpos0.copy()
         self.max_iters = max_iters
         self.stall_iters = stall_iters
         self.dt = dt
@@ -143,11 +176,14 @@ class ArmIK:
         self.lo = model.jnt_range[jid, 0]
         self.hi = model.jnt_range[jid, 1]
 
-    def fk(self, q7: np.ndarray) -> np.ndarray:
-        """Camera-site pose for joint angles ``q7`` (the IK model's forward kinematics)."""
-        q = self.config.q.copy()
+    def _full(self, q7: np.ndarray) -> np.ndarray:
+        q = self.q_base.copy()
         q[self.qadr] = q7
-        self.config.update(q)
+        return q
+
+    def fk(self, q7: np.ndarray) -> np.ndarray:
+        """Site pose for joint angles ``q7`` (the IK model's forward kinematics)."""
+        self.config.update(self._full(q7))
         return self.config.get_transform_frame_to_world(self.site, "site").as_matrix()
 
     def solve(self, T_target: np.ndarray, q_init: np.ndarray, roll_free: bool = True,
@@ -155,12 +191,8 @@ class ArmIK:
               pos_tol: float = 0.002, rot_tol_deg: float = 0.5) -> tuple[np.ndarray, float, float]:
         """Run IK from ``q_init`` toward ``T_target``; returns (q7, position error m, rotation
         error deg). The rotation error is the gaze-axis error when ``roll_free``."""
-        q = self.config.q.copy()
-        q[self.qadr] = np.clip(q_init, self.lo, self.hi)
-        self.config.update(q)
-        qp = self.config.q.copy()
-        qp[self.qadr] = q_init if posture is None else posture
-        self.posture.set_target(qp)
+        self.config.update(self._full(np.clip(q_init, self.lo, self.hi)))
+        self.posture.set_target(self._full(q_init if posture is None else posture))
         target = mink.SE3.from_matrix(T_target)
         if roll_free:
             self.pos_task.set_target(target)
@@ -191,35 +223,82 @@ class ArmIK:
         return pe, re
 
 
-# --------------------------------------------------------------------------- collisions
+# --------------------------------------------------------------------------- clearance
 class CollisionChecker:
-    """Penetration test of arm configurations in the full model, on a scratch MjData."""
+    """Clearance of arm configurations, on a copy of the full model in which every geom carries
+    the detection margin ``detect_m``: MuJoCo then reports each pair of geoms closer than that,
+    with its signed distance (negative: penetration). The live model is left untouched.
 
-    def __init__(self, model: mujoco.MjModel, tol: float = 1e-3):
-        self.model = model
-        self.data = mujoco.MjData(model)
+    ``arm_of_geom`` (ngeom,) holds each geom's arm index (-1: not an arm's), ``object_geoms`` the
+    object's geoms.
+    """
+
+    def __init__(self, model: mujoco.MjModel, arm_of_geom: np.ndarray, object_geoms: np.ndarray,
+                 detect_m: float, tol: float = 1e-3):
+        self.model = copy.deepcopy(model)
+        self.model.geom_margin[:] = detect_m
+        self.model.geom_gap[:] = 0.0
+        self.data = mujoco.MjData(self.model)
+        self.arm_of_geom = np.asarray(arm_of_geom, int)
+        self.is_object = np.zeros(model.ngeom, bool)
+        self.is_object[object_geoms] = True
+        self.detect_m = detect_m
         self.tol = tol
 
-    def contacts(self, qpos: np.ndarray, geoms: np.ndarray, allow: np.ndarray | None = None) -> list[str]:
-        """Names of penetrating pairs that involve ``geoms`` (pairs inside ``allow`` ignored)."""
-        self.data.qpos[:] = qpos
-        mujoco.mj_kinematics(self.model, self.data)
-        mujoco.mj_collision(self.model, self.data)
-        mine = set(geoms.tolist())
-        ok = set() if allow is None else set(allow.tolist())
-        hits = []
-        for c in self.data.contact[: self.data.ncon]:
-            g1, g2 = int(c.geom1), int(c.geom2)
-            if c.dist > -self.tol or not (g1 in mine or g2 in mine):
-                continue
-            if g1 in ok and g2 in ok:
-                continue
-            hits.append(f"{self._name(g1)} / {self._name(g2)}")
-        return hits
+    def slack(self, qpos: np.ndarray, arm: int, allow: np.ndarray | None = None, object_margin: float = 0.0,
+              env_margin: float = 0.0) -> tuple[float, str]:
+        """(smallest slack m, the pair it belongs to) of arm index ``arm`` at ``qpos``.
 
-    def _name(self, g: int) -> str:
-        name = self.model.geom(g).name
-        return name or self.model.body(self.model.geom_bodyid[g]).name
+        A pair's slack is its distance minus the clearance it needs: ``object_margin`` from the
+        object, ``env_margin`` from everything else (table, floor, the other arm), and no
+        penetration deeper than ``tol`` between two parts of the arm itself. Negative slack is a
+        violation; pairs with both geoms in ``allow`` are ignored; (inf, "") when nothing is near.
+        """
+        if max(object_margin, env_margin) > self.detect_m + 1e-12:
+            raise ValueError(f"margins above the detection margin {self.detect_m} m cannot be checked")
+        d = self.data
+        d.qpos[:] = qpos
+        mujoco.mj_kinematics(self.model, d)
+        mujoco.mj_collision(self.model, d)
+        if d.ncon == 0:
+            return np.inf, ""
+        g = d.contact.geom
+        owner = self.arm_of_geom[g]
+        mine = owner == arm
+        other = np.where(mine[:, 0], g[:, 1], g[:, 0])
+        need = np.where(self.is_object[other], object_margin, env_margin)
+        need = np.where(mine.all(axis=1), -self.tol, need)
+        slack = d.contact.dist - need
+        ignore = ~mine.any(axis=1)
+        if allow is not None:
+            ignore |= np.isin(g, allow).all(axis=1)
+        slack[ignore] = np.inf
+        i = int(np.argmin(slack))
+        if not np.isfinite(slack[i]):
+            return np.inf, ""
+        return float(slack[i]), f"{geom_name(self.model, int(g[i, 0]))} / {geom_name(self.model, int(g[i, 1]))}"
+
+    def nearest(self, qpos: np.ndarray, a: np.ndarray, b: np.ndarray) -> tuple[float, str]:
+        """(distance, pair) of the closest pair between geom masks ``a`` and ``b`` (ngeom,) at
+        ``qpos``, among pairs within the detection margin; (inf, "") when none is."""
+        d = self.data
+        d.qpos[:] = qpos
+        mujoco.mj_kinematics(self.model, d)
+        mujoco.mj_collision(self.model, d)
+        if d.ncon == 0:
+            return np.inf, ""
+        g = d.contact.geom
+        hit = (a[g[:, 0]] & b[g[:, 1]]) | (a[g[:, 1]] & b[g[:, 0]])
+        if not hit.any():
+            return np.inf, ""
+        dist = np.where(hit, d.contact.dist, np.inf)
+        i = int(np.argmin(dist))
+        return float(dist[i]), f"{geom_name(self.model, int(g[i, 0]))} / {geom_name(self.model, int(g[i, 1]))}"
+
+
+def geom_name(model: mujoco.MjModel, g: int) -> str:
+    """A geom's name, or its body's when the geom has none (the Panda's meshes)."""
+    return model.geom(g).name or model.body(model.geom_bodyid[g]).name
 
 
 # --------------------------------------------------------------------------- trajectories
@@ -247,57 +326,3 @@ def min_jerk_duration(q0: np.ndarray, q1: np.ndarray, peak_speed: float = PEAK_S
                       minimum: float = 0.3) -> float:
     """Duration so that the min-jerk profile's peak joint speed (1.875 x mean) is ``peak_speed``."""
     return max(minimum, 1.875 * float(np.max(np.abs(np.asarray(q1) - q0))) / peak_speed)
-
-
-# --------------------------------------------------------------------------- reachability map
-@dataclass
-class ReachGrid:
-    """The view-shell grid of a reachability map: camera positions at (radius, elevation,
-    azimuth) around ``center``, each looking at ``center``."""
-
-    center: np.ndarray
-    radii: np.ndarray
-    elevations_deg: np.ndarray
-    azimuths_deg: np.ndarray  # [0, 360), uniform step, wraps around
-
-    def poses(self) -> np.ndarray:
-        """All grid poses, shape (R, E, A, 4, 4)."""
-        r, e, a = np.meshgrid(self.radii, np.radians(self.elevations_deg), np.radians(self.azimuths_deg),
-                              indexing="ij")
-        eye = np.stack([np.cos(e) * np.cos(a), np.cos(e) * np.sin(a), np.sin(e)], -1) * r[..., None]
-        eye = eye.reshape(-1, 3) + self.center
-        return geo.look_at(eye, self.center).reshape(r.shape + (4, 4))
-
-    def coords(self, positions: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """Fractional grid coordinates (radius, elevation, azimuth index) of positions (N, 3)."""
-        d = positions - self.center
-        r = np.linalg.norm(d, axis=1)
-        el = geo.elevation_deg(positions, self.center)
-        az = np.degrees(np.arctan2(d[:, 1], d[:, 0])) % 360.0
-        fr = np.interp(r, self.radii, np.arange(len(self.radii)), left=-1, right=-1)
-        fe = np.interp(el, self.elevations_deg, np.arange(len(self.elevations_deg)), left=-1, right=-1)
-        fa = az / (self.azimuths_deg[1] - self.azimuths_deg[0])
-        return fr, fe, fa
-
-
-def interpolate_map(grid: ReachGrid, table: np.ndarray, positions: np.ndarray) -> np.ndarray:
-    """Trilinear interpolation of a 0/1 map (R, E, A) at positions; NaN outside the grid."""
-    fr, fe, fa = grid.coords(positions)
-    out = np.full(len(positions), np.nan)
-    inside = (fr >= 0) & (fe >= 0)
-    if not inside.any():
-        return out
-    fr, fe, fa = fr[inside], fe[inside], fa[inside]
-    nr, ne, na = table.shape
-    r0 = np.minimum(np.floor(fr).astype(int), nr - 2)
-    e0 = np.minimum(np.floor(fe).astype(int), ne - 2)
-    a0 = np.floor(fa).astype(int) % na
-    wr, we, wa = fr - r0, fe - e0, fa - np.floor(fa)
-    val = np.zeros(len(fr))
-    for dr in (0, 1):
-        for de in (0, 1):
-            for da in (0, 1):
-                w = (wr if dr else 1 - wr) * (we if de else 1 - we) * (wa if da else 1 - wa)
-                val += w * table[r0 + dr, e0 + de, (a0 + da) % na]
-    out[inside] = val
-    return out

@@ -1,36 +1,40 @@
-"""Flip(grasp): grasp the object from the side, lift it, turn it over, put it back.
+"""Flip(grasp): grasp the object from the side, lift it, turn it over, put it back (paper IV-C).
 
-The grasp is the lateral, horizontal-hand grasp that works for these bases (see
-``shared/reference/simulation.md``): the hand comes down beside the object with its approach
-axis horizontal, slides in so the finger pads straddle the object, closes, lifts 14 cm, rolls
-180 degrees about its own approach axis (a horizontal axis through the grasp point), lowers the
-object onto its former top face, opens and backs out. The plan is a chain of 6-D grasp-site
-targets solved by sequential mink IK from the previous solution; arms, approach sides, wrist
-rolls, several IK solutions of the grasp pose (most wrist-roll room first) and both roll
-directions are tried in turn, and the first plan that is collision-free along its whole joint
-path (checked with the object where it would be) is executed.
+The grasp is the lateral, horizontal-hand grasp that works for these bases: the hand comes down
+beside the object with its approach axis horizontal, slides in so the finger pads straddle the
+object, closes, lifts 14 cm, rolls 180 degrees about its own approach axis (a horizontal axis
+through the grasp point), lowers the object onto its former top face, opens and backs out. Where
+the object ends up is :func:`intended_flip_pose`, a pure function of the grasp and the believed
+object pose: what the planner's flip branch, the flip plan and ``FlipResult`` all use.
 
-Planning uses only what the robot knows (the believed object pose and the grasp). The outcome
-(``FlipResult.success`` and the errors against the intended pose) is measured on the true state:
-a real robot would observe it; the learner must use only ``success`` and
+The plan is a chain of 6-D grasp-site targets solved by sequential mink IK from the previous
+solution; arms, approach sides, wrist rolls, several IK solutions of the grasp pose (most
+wrist-roll room first) and both roll directions are tried in turn, and the first plan whose whole
+joint path passes the workcell's clearance checks (with the object where it would be: at rest
+before, in the hand while carried, at the intended pose after) is executed. Planning uses only
+the workcell's public primitives (:meth:`Workcell.clearance`, :meth:`Workcell.check_path`,
+:meth:`Workcell.plan_joint_path`, :meth:`Workcell.plan_park`, :meth:`Workcell.site_ik`, ...)
+and what the robot knows (the believed object pose and the grasp).
+
+The outcome (``FlipResult.ok`` and the errors against the intended pose) is measured on the true
+state: a real robot would observe it; the learner must use only ``ok`` and
 ``T_world_obj_intended``, and let pose recovery estimate the new pose.
 """
 from __future__ import annotations
 
 import itertools
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import mujoco
 import numpy as np
 from scipy.spatial.transform import Rotation
 
 from actnerf_lite import geometry as geo
-from actnerf_lite.sim.arms import PARK, PEAK_SPEED, POS_TOL_M, ROT_TOL_DEG, ArmIK
+from actnerf_lite.sim.arms import FINGER_OPEN, MAX_OPENING_M, PARK, PEAK_SPEED, POS_TOL_M, ROT_TOL_DEG
+from actnerf_lite.sim.scene import DEFAULT_LAYOUT, GRASP_SITE_Z, Layout
 from actnerf_lite.sim.truth import Truth
 
-#: The Panda's fingers open 4 cm each.
-MAX_OPENING_M = 0.08
 #: Widths up to this leave the open fingers clear of a curved side while they slide on.
 FREE_WIDTH_M = 0.065
 LIFT_M = 0.14
@@ -46,6 +50,11 @@ PLACE_CLEARANCE_M = 0.004
 APPROACH_HEIGHT_M = 0.20
 ROLL_STEPS = 12
 CARRY_SPEED = 0.35  # rad/s peak while holding the object
+#: Clearances of the flip's own stretches near the object: the descent beside it and the rise
+#: after the release keep FLIP_OBJECT_MARGIN_M from it; while the hand slides in, holds and lets
+#: go, only the fingers may touch it. Everything keeps FLIP_ENV_MARGIN_M from the table.
+FLIP_OBJECT_MARGIN_M = 0.01
+FLIP_ENV_MARGIN_M = 0.005
 
 
 @dataclass
@@ -108,26 +117,63 @@ def _width_at(mesh, along_i: int, close_i: int, coord: float, z: float) -> float
     return float(np.ptp(hits)) if len(hits) >= 2 else float(mesh.extents[close_i])
 
 
+def intended_flip_pose(grasp: Grasp, T_world_obj: np.ndarray, obj, layout: Layout = DEFAULT_LAYOUT) -> np.ndarray:
+    """The object pose (4, 4) the flip of ``grasp`` intends, with the object at ``T_world_obj``.
+
+    The hand holds the object at the grasp point and rolls 180 degrees about its approach axis,
+    the horizontal direction perpendicular to the fingers' closing direction; the object is then
+    put down on the table (its lowest bounding-box corner on the table top). Pure numpy: the
+    rotation of pi about that axis through the grasp point, then a vertical shift."""
+    T_wo = geo.check_finite_pose(T_world_obj, "T_world_obj")
+    g = (T_wo @ np.append(grasp.center_obj, 1.0))[:3]
+    axis = _approach_axis(grasp, T_wo)
+    R = Rotation.from_rotvec(np.pi * axis).as_matrix()
+    T = geo.make_pose(R @ T_wo[:3, :3], g + R @ (T_wo[:3, 3] - g))
+    T[2, 3] -= _lowest_z(obj, T) - layout.table_top_z
+    return T
+
+
+def _closing_direction(grasp: Grasp, T_wo: np.ndarray) -> np.ndarray:
+    """The horizontal world direction the fingers close along."""
+    c = T_wo[:3, :3] @ grasp.closing_axis_obj
+    c[2] = 0.0
+    n = np.linalg.norm(c)
+    if n < 1e-6:
+        raise ValueError("the grasp's closing axis is vertical at this object pose: no lateral grasp")
+    return c / n
+
+
+def _approach_axis(grasp: Grasp, T_wo: np.ndarray) -> np.ndarray:
+    """A horizontal approach direction of the hand for ``grasp`` (the other is its opposite)."""
+    return np.cross([0.0, 0.0, 1.0], _closing_direction(grasp, T_wo))
+
+
+def _lowest_z(obj, T: np.ndarray) -> float:
+    corners = np.array(list(itertools.product(*[(-e / 2, e / 2) for e in obj.extents])))
+    return float((corners @ T[:3, :3].T + T[:3, 3])[:, 2].min())
+
+
 @dataclass
 class FlipResult:
-    """Outcome of a flip. ``rot_err_deg``/``pos_err_m``: final true pose against the intended one
-    (evaluation only). ``T_world_obj_intended``: the planned post-flip pose (the nominal start of
-    pose recovery)."""
+    """Outcome of a flip. ``T_world_obj_intended``: :func:`intended_flip_pose` of the grasp (the
+    nominal start of pose recovery). ``rot_err_deg`` / ``pos_err_m``: final true pose against the
+    intended one (evaluation only)."""
 
-    success: bool
+    ok: bool
     reason: str
-    seconds_wall: float
-    seconds_sim: float
+    T_world_obj_intended: np.ndarray | None = None
+    arm: str = ""
+    seconds_wall: float = 0.0
+    seconds_sim: float = 0.0
     rot_err_deg: float = float("nan")
     pos_err_m: float = float("nan")
-    arm: str = ""
-    T_world_obj_intended: np.ndarray | None = None
 
 
 @dataclass
 class Segment:
     """One stretch of a flip: joint waypoints (K, 7) followed at ``speed``, then the fingers set
-    to ``fingers`` (None: unchanged). ``carry``: the object moves with the hand."""
+    to ``fingers`` (None: unchanged). ``carry``: the object moves with the hand (the touch guard
+    is off); otherwise the guard watches every geom of the arm but the fingers."""
 
     name: str
     q: np.ndarray
@@ -138,11 +184,17 @@ class Segment:
 
 @dataclass
 class FlipPlan:
-    arm: str
-    approach: np.ndarray
-    segments: list[Segment]
-    T_world_obj_intended: np.ndarray
-    residual: float
+    """Outcome of :meth:`FlipPlanner.plan`: when ``ok``, the arm, the segments to execute and the
+    checked path that parks the other arm first."""
+
+    ok: bool
+    reason: str
+    arm: str = ""
+    segments: list[Segment] = field(default_factory=list)
+    T_world_obj_intended: np.ndarray | None = None
+    residual: float = float("inf")
+    approach: np.ndarray | None = None
+    park: object | None = None  # the workcell's JointPath
 
 
 def _hand_rotation(closing: np.ndarray, approach: np.ndarray) -> np.ndarray:
@@ -162,55 +214,71 @@ def _line(R: np.ndarray, p0: np.ndarray, p1: np.ndarray, step_m: float = 0.02) -
 
 
 class FlipPlanner:
-    """Plans and executes flips on a workcell (see the module docstring)."""
+    """Plans and executes flips on a :class:`~actnerf_lite.sim.workcell.Workcell` through its
+    public primitives (see the module docstring)."""
 
     def __init__(self, wc) -> None:
         self.wc = wc
-        self.ik = {a: ArmIK(wc._ik[a].model, a, site="grasp", max_iters=80) for a in wc.arms}
+        self.ik = {a: wc.site_ik(a, "grasp", max_iters=80) for a in wc.arms}
 
     # ---------------------------------------------------------------- planning
-    def plan(self, grasp: Grasp) -> FlipPlan | str:
-        """A collision-free plan for ``grasp`` at the believed object pose, or the reason why not.
-        Tries each arm, approach side and wrist roll (closing sign), several IK solutions of the
-        grasp pose and both roll directions; returns the first plan that passes."""
+    def plan(self, grasp: Grasp) -> FlipPlan:
+        """A plan for ``grasp`` at the believed object pose whose whole path passes the clearance
+        checks (``ok``), or ``ok=False`` and the reason. Tries each arm, approach side and wrist
+        roll (closing sign), several IK solutions of the grasp pose and both roll directions;
+        returns the first plan that passes."""
         wc = self.wc
-        if grasp.width_m > MAX_OPENING_M - 0.001:
-            return f"grasp width {grasp.width_m * 100:.1f} cm does not fit the 8 cm gripper opening"
         T_wo = wc.believed_object_pose
+        T_int = intended_flip_pose(grasp, T_wo, wc.obj, wc.layout)
+        if grasp.width_m > MAX_OPENING_M - 0.001:
+            return FlipPlan(False, f"grasp width {grasp.width_m * 100:.1f} cm does not fit the "
+                            f"{MAX_OPENING_M * 100:.0f} cm gripper opening", T_world_obj_intended=T_int)
         g = (T_wo @ np.append(grasp.center_obj, 1.0))[:3]
         if g[2] < wc.layout.table_top_z + MIN_GRASP_HEIGHT_M - 0.005:
-            return (f"grasp point {100 * (g[2] - wc.layout.table_top_z):.1f} cm above the table: the hand "
-                    f"needs {100 * MIN_GRASP_HEIGHT_M:.0f} cm; grasp higher on the object")
-        c = T_wo[:3, :3] @ grasp.closing_axis_obj
-        c[2] = 0.0
-        c /= np.linalg.norm(c)
-        side = np.cross([0.0, 0.0, 1.0], c)
+            return FlipPlan(False, f"grasp point {100 * (g[2] - wc.layout.table_top_z):.1f} cm above the table: "
+                            f"the hand needs {100 * MIN_GRASP_HEIGHT_M:.0f} cm; grasp higher on the object",
+                            T_world_obj_intended=T_int)
+        c = _closing_direction(grasp, T_wo)
+        side = _approach_axis(grasp, T_wo)
         offset = float(np.dot(g - T_wo[:3, 3], side))
         approaches = [-side] if offset > 0.01 else [side] if offset < -0.01 else [side, -side]
         reasons = []
-        for arm, a, cs in itertools.product(wc.arms, approaches, (1.0, -1.0)):
-            for q_grasp in self._grasp_solutions(arm, geo.make_pose(_hand_rotation(cs * c, a), g)):
-                for rs in (1.0, -1.0):
-                    p = self._plan_one(arm, g, cs * c, a, rs, T_wo, q_grasp)
-                    if isinstance(p, FlipPlan):
-                        return p
-                    reasons.append(p)
+        for arm in wc.arms:
+            park = wc.plan_park(arm)
+            if not park.ok:
+                reasons.append(park.reason)
+                continue
+            for a, cs in itertools.product(approaches, (1.0, -1.0)):
+                for q_grasp in self._grasp_solutions(arm, geo.make_pose(_hand_rotation(cs * c, a), g)):
+                    for rs in (1.0, -1.0):
+                        p = self._plan_one(arm, g, cs * c, a, rs, T_wo, T_int, q_grasp)
+                        if p.ok:
+                            p.park = park
+                            return p
+                        reasons.append(p.reason)
         if not reasons:
             reasons = ["the grasp pose is out of reach of both arms"]
-        return "no collision-free flip plan: " + "; ".join(sorted(set(reasons))[:3])
+        return FlipPlan(False, "no flip plan keeps the clearances: " + "; ".join(sorted(set(reasons))[:3]),
+                        T_world_obj_intended=T_int)
+
+    def _grip(self, arm: str) -> np.ndarray:
+        """Geoms that may touch while grasping: the fingers of ``arm`` and the object."""
+        return np.concatenate([self.wc.arms[arm].finger_geoms, self.wc.object_geoms])
 
     def _grasp_solutions(self, arm: str, T: np.ndarray, keep: int = 3) -> list[np.ndarray]:
-        """Distinct collision-free IK solutions of the grasp pose (open hand), wrist roll (q7)
-        near either end of its range first, so that the 180-degree roll has room."""
+        """Distinct clear IK solutions of the grasp pose (open hand), wrist roll (q7) near either
+        end of its range first, so that the 180-degree roll has room."""
         wc = self.wc
-        allow = np.concatenate([wc.arms[arm].finger_geoms, wc.object_geoms])
         sols: list[np.ndarray] = []
-        for seed in wc._seeds_for(arm, T[:3, 3]):
+        for seed in wc.seed_postures(arm, T[:3, 3]):
             for q7 in (2.4, -2.4):
                 q0 = seed.copy()
                 q0[6] = q7
                 q, pe, re = self.ik[arm].solve(T, q0, roll_free=False, posture=q0)
-                if pe > POS_TOL_M or re > ROT_TOL_DEG or wc._collisions(arm, q, allow):
+                if pe > POS_TOL_M or re > ROT_TOL_DEG:
+                    continue
+                if not wc.clearance(arm, q, allow=self._grip(arm), object_margin=0.0,
+                                    env_margin=FLIP_ENV_MARGIN_M).ok:
                     continue
                 if all(np.max(np.abs(q - other)) > 0.3 for other in sols):
                     sols.append(q)
@@ -233,9 +301,9 @@ class FlipPlanner:
         return np.array(out), worst
 
     def _plan_one(self, arm: str, g: np.ndarray, closing: np.ndarray, approach: np.ndarray,
-                  roll_sign: float, T_wo: np.ndarray, q_grasp: np.ndarray) -> FlipPlan | str:
+                  roll_sign: float, T_wo: np.ndarray, T_int: np.ndarray, q_grasp: np.ndarray) -> FlipPlan:
         """Chain IK from the grasp solution forward (lift, roll, place, retreat) and backward
-        (the approach), then check collisions along the whole joint path."""
+        (the approach), then check the clearances along the whole joint path."""
         wc = self.wc
         R = _hand_rotation(closing, approach)
         z = np.array([0.0, 0.0, 1.0])
@@ -246,113 +314,107 @@ class FlipPlanner:
         R_roll = [Rotation.from_rotvec(approach * roll_sign * np.pi * k / ROLL_STEPS).as_matrix() @ R
                   for k in range(1, ROLL_STEPS + 1)]
         R_end = R_roll[-1]
-        T_after = geo.make_pose(R_end, lift) @ T_go
-        corners = np.array(list(itertools.product(*[(-e / 2, e / 2) for e in wc.obj.extents])))
-        z_min = (corners @ T_after[:3, :3].T + T_after[:3, 3])[:, 2].min()
+        T_after = geo.make_pose(R_end, lift) @ T_go  # held at the top of the roll: T_int, raised
         # release no lower than the hand can go: small objects are let go a little above the table
-        drop = min(z_min - wc.layout.table_top_z - PLACE_CLEARANCE_M,
+        drop = min(_lowest_z(wc.obj, T_after) - wc.layout.table_top_z - PLACE_CLEARANCE_M,
                    lift[2] - wc.layout.table_top_z - MIN_GRASP_HEIGHT_M)
         place = lift - z * drop
-        T_int = T_after.copy()
-        T_int[2, 3] -= z_min - wc.layout.table_top_z
         pre, out = g - approach * back, place - approach * back
         up = z * APPROACH_HEIGHT_M
-        # backward from the grasp: the approach, reversed
-        to_pre = _line(R, g, pre)
+        to_pre = _line(R, g, pre)  # backward from the grasp: the insertion, reversed
         back_chain = self._chain(arm, q_grasp, to_pre + _line(R, pre, pre + up), "approach",
                                  needed=len(to_pre) + 4)  # at least 8 cm above the start
         carry = (_line(R, g, lift) + [geo.make_pose(Rk, lift) for Rk in R_roll]
-                 + _line(R_end, lift, place) + _line(R_end, place, out))
-        fwd_chain = self._chain(arm, q_grasp, carry + _line(R_end, out, out + up), "lift-roll-place-retreat",
-                                needed=len(carry) + 4)
+                 + _line(R_end, lift, place))
+        to_out = _line(R_end, place, out)
+        fwd_chain = self._chain(arm, q_grasp, carry + to_out + _line(R_end, out, out + up),
+                                "lift-roll-place-retreat", needed=len(carry) + len(to_out) + 4)
         for chain in (back_chain, fwd_chain):
             if isinstance(chain, str):
-                return chain
+                return FlipPlan(False, chain, arm)
         (qb, wb), (qf, wf) = back_chain, fwd_chain
-        n_lift, n_roll = len(_line(R, g, lift)), ROLL_STEPS
-        n_place = len(_line(R_end, lift, place))
-        i_roll, i_place = n_lift, n_lift + n_roll
-        i_out = i_place + n_place
-        approach_q = qb[::-1]
-        via_in = wc.via_postures(arm, wc._commanded[arm], approach_q[0], T_wo)
-        via_out = wc.via_postures(arm, qf[-1], PARK, T_int)
-        if via_in is None or via_out is None:
-            return f"{arm}: no collision-free joint path {'to the approach' if via_in is None else 'back to park'}"
-        segments = [
-            Segment("approach", np.vstack(via_in + [approach_q, q_grasp[None]])),
-            Segment("close", q_grasp[None], CARRY_SPEED, fingers=0.0),
-            Segment("lift", qf[:i_roll], CARRY_SPEED, carry=True),
-            Segment("roll", qf[i_roll:i_place], CARRY_SPEED, carry=True),
-            Segment("place", qf[i_place:i_out], CARRY_SPEED, fingers=MAX_OPENING_M / 2, carry=True),
-            Segment("retreat", np.vstack([qf[i_out:]] + via_out + [PARK[None]])),
+        descent, insertion = qb[len(to_pre):][::-1], qb[:len(to_pre)][::-1]  # high -> pre, pre -> grasp
+        i_out = len(carry)
+        i_up = i_out + len(to_out)
+        via_in = wc.plan_joint_path(arm, descent[0], T_obj=T_wo)
+        via_out = wc.plan_joint_path(arm, PARK, q_from=qf[-1], T_obj=T_int)
+        for path, what in ((via_in, "to the approach"), (via_out, "back to park")):
+            if not path.ok:
+                return FlipPlan(False, f"{arm}: no clear joint path {what}: {path.reason}", arm)
+        grip = self._grip(arm)
+        ik = self.ik[arm]
+        near = dict(allow=grip, object_margin=0.0, env_margin=FLIP_ENV_MARGIN_M)
+        free = dict(object_margin=FLIP_OBJECT_MARGIN_M, env_margin=FLIP_ENV_MARGIN_M)
+        checks = [
+            ("descent", descent[1:], descent[0], T_wo, free, 0.0),
+            ("insertion", np.vstack([insertion[1:], q_grasp[None]]), insertion[0], T_wo, near, 0.0),
+            ("carry", qf[:i_out], q_grasp, lambda q: ik.fk(q) @ T_go, near,
+             GRASP_SITE_Z + 0.5 * float(np.linalg.norm(wc.obj.extents))),
+            ("release", qf[i_out:i_up], qf[i_out - 1], T_int, near, 0.0),
+            ("rise", qf[i_up:], qf[i_up - 1], T_int, free, 0.0),
         ]
-        reason = self._check_collisions(arm, segments, T_go, T_wo, T_int)
-        if reason:
-            return f"{arm}: {reason}"
-        return FlipPlan(arm, approach, segments, T_int, max(wb, wf))
-
-    def _check_collisions(self, arm: str, segments: list[Segment], T_go: np.ndarray,
-                          T_wo: np.ndarray, T_int: np.ndarray) -> str:
-        """Check every waypoint and 4 points between consecutive ones, with the object where it
-        would be: at rest before, held in the hand while carried, at the intended pose after."""
-        wc = self.wc
-        grip = np.concatenate([wc.arms[arm].finger_geoms, wc.object_geoms])
-        prev = wc._commanded[arm]
-        before = True
-        for seg in segments:
-            for k, q1 in enumerate(seg.q):
-                for u in (0.25, 0.5, 0.75, 1.0):
-                    q = prev + (q1 - prev) * u
-                    if seg.carry:
-                        T_obj = self.ik[arm].fk(q) @ T_go
-                        hits = wc._collisions(arm, q, grip, T_obj=T_obj)
-                    else:
-                        near = (seg.name == "approach" and k >= len(seg.q) - 4) or (seg.name == "retreat" and k < 3)
-                        hits = wc._collisions(arm, q, grip if near else None, T_obj=T_wo if before else T_int)
-                    if hits:
-                        return f"collision in '{seg.name}': {hits[0]}"
-                prev = q1
-            if seg.carry:
-                before = False
-        return ""
+        for what, way, q_from, T_obj, margins, carry_r in checks:
+            res = wc.check_path(arm, way, q_from=q_from, T_obj=T_obj, carry_radius_m=carry_r, **margins)
+            if not res.ok:
+                return FlipPlan(False, f"{arm}: {what}: {res.reason}", arm)
+        segments = [
+            Segment("approach", np.vstack([via_in.waypoints, descent[1:], insertion[1:], q_grasp[None]])),
+            Segment("close", q_grasp[None], CARRY_SPEED, fingers=0.0, carry=True),
+            Segment("lift", qf[:len(_line(R, g, lift))], CARRY_SPEED, carry=True),
+            Segment("roll", qf[len(_line(R, g, lift)):len(_line(R, g, lift)) + ROLL_STEPS], CARRY_SPEED, carry=True),
+            Segment("place", qf[len(_line(R, g, lift)) + ROLL_STEPS:i_out], CARRY_SPEED, fingers=FINGER_OPEN,
+                    carry=True),
+            Segment("retreat", np.vstack([qf[i_out:], via_out.waypoints])),
+        ]
+        return FlipPlan(True, "ok", arm, segments, T_int, max(wb, wf), approach)
 
     # ---------------------------------------------------------------- execution
     def flip(self, grasp: Grasp | None = None) -> FlipResult:
-        """Plan and execute one flip; evaluate it on the true state."""
+        """Plan and execute the flip of ``grasp`` (None: :func:`default_grasp`); evaluate it on
+        the true state. When no plan exists nothing moves."""
         wc = self.wc
         t0, sim0 = time.perf_counter(), wc.data.time
         plan = self.plan(grasp if grasp is not None else default_grasp(wc.obj, wc.believed_object_pose))
-        if isinstance(plan, str):
-            return FlipResult(False, plan, time.perf_counter() - t0, 0.0)
+        if not plan.ok:
+            return FlipResult(False, plan.reason, plan.T_world_obj_intended, seconds_wall=time.perf_counter() - t0)
         truth = Truth(wc)
         arm = plan.arm
-        for other in wc.arms:
-            if other != arm and not np.allclose(wc._commanded[other], PARK):
-                wc.run_joint_trajectory({other: PARK})
-        if wc._fingers[arm] < MAX_OPENING_M / 2:
-            wc.run_joint_trajectory({}, fingers={arm: MAX_OPENING_M / 2}, settle_s=0.2)
+        fingers = wc.arms[arm].finger_geoms
+
+        def failed(reason: str) -> FlipResult:
+            return FlipResult(False, reason, plan.T_world_obj_intended, arm, time.perf_counter() - t0,
+                              wc.data.time - sim0)
+
+        run = wc.run_path(plan.park)
+        if not run.ok:
+            return failed(f"parking the other arm: {run.reason}")
+        if wc.finger_command(arm) < FINGER_OPEN:
+            wc.run_joint_trajectory({}, fingers={arm: FINGER_OPEN}, settle_s=0.2, allow_touch=fingers)
         z0, up0 = truth.object_pose()[2, 3], truth.object_up_axis()
         reason = ""
         for seg in plan.segments:
             if reason and seg.carry:
                 continue  # the object was lost: skip to the release and retreat
-            wc.run_joint_trajectory({arm: seg.q}, peak_speed=seg.speed, settle_s=0.1)
+            run = wc.run_joint_trajectory({arm: seg.q}, peak_speed=seg.speed, settle_s=0.1, guard=not seg.carry,
+                                          allow_touch=fingers)
+            if not run.ok:
+                return failed(f"{seg.name}: {run.reason}")
             if seg.fingers is not None:
-                wc.run_joint_trajectory({}, fingers={arm: seg.fingers}, settle_s=0.4)
+                wc.run_joint_trajectory({}, fingers={arm: seg.fingers}, settle_s=0.4, guard=False)
             if seg.name == "lift" and truth.object_pose()[2, 3] - z0 < 0.5 * LIFT_M:
                 reason = (f"the object slipped out of the grasp while lifting (rose "
                           f"{100 * (truth.object_pose()[2, 3] - z0):.1f} cm)")
-                wc.run_joint_trajectory({}, fingers={arm: MAX_OPENING_M / 2}, settle_s=0.4)
+                wc.run_joint_trajectory({}, fingers={arm: FINGER_OPEN}, settle_s=0.4, guard=False)
         wc.step(0.5)
         mujoco.mj_forward(wc.model, wc.data)
-        success, why, rot, pos = evaluate_flip(truth, plan.T_world_obj_intended, wc.layout.table_top_z, up0)
-        return FlipResult(success and not reason, reason or why, time.perf_counter() - t0,
-                          wc.data.time - sim0, rot, pos, arm, plan.T_world_obj_intended)
+        ok, why, rot, pos = evaluate_flip(truth, plan.T_world_obj_intended, wc.layout.table_top_z, up0)
+        return FlipResult(ok and not reason, reason or why, plan.T_world_obj_intended, arm,
+                          time.perf_counter() - t0, wc.data.time - sim0, rot, pos)
 
 
 def evaluate_flip(truth: Truth, T_intended: np.ndarray, table_z: float, up_before: np.ndarray,
                   tol_up_deg: float = 25.0, tol_pos_m: float = 0.05) -> tuple[bool, str, float, float]:
-    """(success, reason, rotation error deg, position error m) of the true final state: at rest,
+    """(ok, reason, rotation error deg, position error m) of the true final state: at rest,
     the object's up-axis turned over (opposite to ``up_before``), on the table where intended."""
     T = truth.object_pose()
     rot, pos = geo.pose_error(T_intended, T)
@@ -367,33 +429,3 @@ def evaluate_flip(truth: Truth, T_intended: np.ndarray, table_z: float, up_befor
     if pos > tol_pos_m:
         return False, f"dropped or pushed: {pos * 100:.1f} cm from the intended place", rot, pos
     return True, "ok", rot, pos
-
-
-def flip_trials(object_name: str, trials: int = 10, seed: int = 0, max_yaw_deg: float = 15.0,
-                max_offset_m: float = 0.01, workcell=None) -> dict:
-    """Flip the object from ``trials`` random placements (yaw within +-``max_yaw_deg``, position
-    offsets within +-``max_offset_m`` per axis): success rate, per-trial errors and timings."""
-    from actnerf_lite.sim.workcell import Workcell
-
-    wc = workcell if workcell is not None else Workcell(object_name, seed=seed)
-    rng = np.random.default_rng(seed)
-    rows = []
-    for i in range(trials):
-        yaw = float(rng.uniform(-max_yaw_deg, max_yaw_deg))
-        off = rng.uniform(-max_offset_m, max_offset_m, size=2)
-        wc.reset(yaw_deg=yaw, offset_xy=tuple(off))
-        r = wc.flip()
-        rows.append({"trial": i, "yaw_deg": round(yaw, 2), "offset_mm": np.round(off * 1000, 1).tolist(),
-                     "success": bool(r.success), "reason": r.reason, "arm": r.arm,
-                     "rot_err_deg": float(r.rot_err_deg), "pos_err_m": float(r.pos_err_m),
-                     "seconds_wall": float(r.seconds_wall), "seconds_sim": float(r.seconds_sim)})
-    ok = [r for r in rows if r["success"]]
-    return {
-        "object": wc.object_name, "trials": trials, "seed": seed,
-        "success_rate": len(ok) / max(1, trials),
-        "seconds_wall_per_flip": float(np.mean([r["seconds_wall"] for r in rows])) if rows else float("nan"),
-        "seconds_sim_per_flip": float(np.mean([r["seconds_sim"] for r in rows])) if rows else float("nan"),
-        "rot_err_deg_median": float(np.median([r["rot_err_deg"] for r in ok])) if ok else float("nan"),
-        "pos_err_m_median": float(np.median([r["pos_err_m"] for r in ok])) if ok else float("nan"),
-        "per_trial": rows,
-    }

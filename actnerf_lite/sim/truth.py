@@ -31,20 +31,13 @@ class Truth:
         """The object's +z axis in the world (its canonical 'up')."""
         return self.object_pose()[:3, 2].copy()
 
-    def is_upside_down(self, tol_deg: float = 20.0) -> bool:
-        """Whether the object's +z axis points down within ``tol_deg``."""
-        return bool(geo.angle_between_deg(self.object_up_axis(), np.array([0.0, 0.0, -1.0])) < tol_deg)
-
     def object_pose_error(self, T_world_obj: np.ndarray) -> tuple[float, float]:
         """(rotation error deg, translation error m) of an estimate against the true pose."""
         return geo.pose_error(T_world_obj, self.object_pose())
 
-    def believed_pose_error(self) -> tuple[float, float]:
-        """Error of the workcell's believed object pose (what pose recovery must reduce)."""
-        return self.object_pose_error(self._wc.believed_object_pose)
-
     def last_camera_pose(self, arm: str) -> np.ndarray | None:
-        """True (noisy) camera pose the last capture of ``arm`` was rendered from, or None."""
+        """The camera pose the last capture of ``arm`` was rendered from (the reached pose, or
+        with ``pose_noise=True`` its perturbation), or None."""
         T = self._wc._last_true_cam.get(arm)
         return None if T is None else T.copy()
 

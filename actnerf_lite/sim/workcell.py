@@ -1,24 +1,30 @@
-"""The dual-Franka workcell: scene composition (MjSpec + attach) and the :class:`Workcell` API.
+"""The runtime dual-Franka workcell: :class:`Workcell` with Move, Capture, Flip and reachability.
 
-Layout (see ``Layout``): a table with its top at z = 0.40 m, two Panda arms standing on it at
-x = -0.45 m ("left", yaw 0) and x = +0.45 m ("right", yaw pi), facing each other, and the object
-resting on a free joint at the table centre. Each wrist carries a camera and a site with the same
-frame (MuJoCo camera convention: looks along -z, +y up) on ``panda0_link7``, beside the hand so
-that the fingers stay out of view.
+The scene (layout, Panda assets, MjSpec) is composed in :mod:`actnerf_lite.sim.scene`; the flip is
+planned by :mod:`actnerf_lite.sim.flip` from the public primitives here (clearance checks, IK for
+a site, checked joint paths, parking the other arm, guarded trajectories).
 
 The robot's actions are :meth:`Workcell.move`, :meth:`Workcell.capture` and
-:meth:`Workcell.flip`. The learner only ever sees believed poses (commanded joint angles through
-forward kinematics, and :attr:`Workcell.believed_object_pose`); the true object pose lives behind
+:meth:`Workcell.flip`. The learner only ever sees what a robot knows: the camera pose reached
+(forward kinematics of the measured joints), the commanded joints, and
+:attr:`Workcell.believed_object_pose`; the true object pose lives behind
 :class:`actnerf_lite.sim.truth.Truth`.
+
+A move never disturbs the object: every joint path it executes (parking the other arm, via
+postures, the move itself) is checked, configuration by configuration, densely enough that no
+point of the arm moves more than :data:`PATH_STEP_M` between two checks, to keep
+:data:`OBJECT_MARGIN_M` from the object at its believed pose and :data:`ENV_MARGIN_M` from the
+table and the other arm. While it runs, the physics is watched: an arm geom within
+:data:`TOUCH_WATCH_M` of the object stops the arm where it is, and the move fails with the reason.
 """
 from __future__ import annotations
 
 import hashlib
-import importlib.util
 import json
 import os
 import time
-from dataclasses import asdict, dataclass
+from collections.abc import Callable
+from dataclasses import dataclass
 
 import mujoco
 import numpy as np
@@ -38,178 +44,45 @@ from actnerf_lite.sim.arms import (
     ArmIK,
     CollisionChecker,
     IKResult,
-    ReachGrid,
-    in_subtree,
-    interpolate_map,
     min_jerk_duration,
     min_jerk_path,
     seed_postures,
     site_pose,
+    sweep_radii,
 )
-from actnerf_lite.sim.render import SceneRenderer, add_render_camera
+from actnerf_lite.sim.reach import ReachGrid, interpolate_map
+from actnerf_lite.sim.render import SceneRenderer
+from actnerf_lite.sim.scene import (
+    ARM_NAMES,
+    CAMERA_FOVY_DEG,
+    DEFAULT_LAYOUT,
+    OBJECT_BODY,
+    Layout,
+    cache_dir,
+    check_arm,
+    compose_spec,
+    free_joint_qpos,
+    in_subtree,
+    object_rest_position,
+)
 
-ARM_NAMES: tuple[str, str] = ("left", "right")
-CAMERA_FOVY_DEG = 45.0
-#: Height on link7 of the point between the finger pads (``end_effector`` is at 0.21, the pads span
-#: about 0.20-0.25).
-GRASP_SITE_Z = 0.226
-#: Actuation noise on the achieved camera pose at capture time (paper: 7 mm, 3 degrees).
+#: Actuation noise on the camera pose for robustness studies (``pose_noise=True``; paper: 7 mm, 3 deg).
 SIGMA_POS_M = 0.007
 SIGMA_ROT_DEG = 3.0
-#: Bump when anything that changes reachability results changes (IK, collision rules).
-REACH_MAP_VERSION = 3
+#: Clearance every planned move keeps from the object at its believed pose, and from the table,
+#: the floor and the other arm.
+OBJECT_MARGIN_M = 0.02
+ENV_MARGIN_M = 0.01
+#: Largest displacement of any point of the arm between two configurations a path check tests:
+#: the commanded path then keeps at least (margin - step / 2) of clearance everywhere.
+PATH_STEP_M = 0.01
+#: During execution, an arm geom this close to the object (measured joints, true object pose: what
+#: a proximity or contact sensor reports) stops the arm, before it pushes.
+TOUCH_WATCH_M = 0.005
+#: Bump when anything that changes reachability results changes (IK, collision rules, margins).
+REACH_MAP_VERSION = 4
 #: While building the map, a pose whose first two IK starts end this far off is out of reach.
 MAP_GIVE_UP_M = 0.04
-
-
-@dataclass(frozen=True)
-class Layout:
-    """Where things stand. ``key()`` names the layout in cache files (reachability maps)."""
-
-    table_top_z: float = 0.40
-    table_half_size: tuple[float, float] = (0.75, 0.50)
-    base_x: float = 0.45
-    #: camera on link7: distance beside the hand's axis and along it (metres)
-    cam_offset_side: float = 0.12
-    cam_offset_along: float = 0.13
-
-    def base_pose(self, arm: str) -> np.ndarray:
-        """World pose of an arm's base (link0)."""
-        check_arm(arm)
-        x, yaw = (-self.base_x, 0.0) if arm == "left" else (self.base_x, np.pi)
-        R = Rotation.from_euler("z", yaw).as_matrix()
-        return geo.make_pose(R, (x, 0.0, self.table_top_z))
-
-    def key(self) -> str:
-        return hashlib.sha1(json.dumps(asdict(self), sort_keys=True).encode()).hexdigest()[:12]
-
-
-def check_arm(arm: str) -> str:
-    """Validate an arm name ('left' or 'right')."""
-    if arm not in ARM_NAMES:
-        raise ValueError(f"unknown arm {arm!r}: use 'left' (base at -x) or 'right' (base at +x)")
-    return arm
-
-
-# --------------------------------------------------------------------------- scene composition
-def franka_asset_dir() -> str:
-    """The Franka Panda MJCF folder shipped by gymnasium-robotics (found without importing it)."""
-    spec = importlib.util.find_spec("gymnasium_robotics")
-    if spec is None or spec.origin is None:
-        raise FileNotFoundError("gymnasium-robotics is not installed: pip install gymnasium-robotics")
-    return os.path.join(os.path.dirname(spec.origin), "envs", "assets", "kitchen_franka", "franka_assets")
-
-
-def arm_spec(layout: Layout = Layout()) -> mujoco.MjSpec:
-    """One Panda as an MjSpec, with a wrist camera + site, gravity compensation, and the
-    link5-link7 contact excluded (their convex hulls touch in reach-over poses)."""
-    d = franka_asset_dir()
-    xml = (f'<mujoco><include file="{d}/assets.xml"/><worldbody><include file="{d}/chain.xml"/>'
-           f'</worldbody><include file="{d}/actuator.xml"/></mujoco>')
-    spec = mujoco.MjSpec.from_string(xml)
-    for mesh in spec.meshes:  # the include's meshdir is lost after parsing
-        rel = os.path.join(*mesh.file.replace("\\", "/").split("/")[-2:])
-        mesh.file = os.path.join(d, "meshes", rel)
-    for body in spec.bodies:
-        if body.name.startswith("panda0_"):
-            body.gravcomp = 1.0
-    spec.add_exclude(bodyname1="panda0_link5", bodyname2="panda0_link7")
-    link7 = spec.body("panda0_link7")
-    pos, quat = wrist_camera_mount(layout)
-    link7.add_camera(name="wrist_cam", pos=pos, quat=quat, fovy=CAMERA_FOVY_DEG)
-    link7.add_site(name="wrist_cam", pos=pos, quat=quat, size=[0.005, 0.005, 0.005],
-                   rgba=[1, 0, 0, 0], group=5)
-    # between the finger pads, frame like "end_effector": z = approach, y = closing direction
-    link7.add_site(name="grasp", pos=[0.0, 0.0, GRASP_SITE_Z], euler=[0.0, 0.0, -np.pi / 4],
-                   size=[0.005, 0.005, 0.005], rgba=[0, 1, 0, 0], group=5)
-    # the camera's housing, just behind the lens: visual and collision (keeps lenses out of things)
-    link7.add_geom(name="wrist_cam_housing", type=mujoco.mjtGeom.mjGEOM_BOX, size=[0.02, 0.012, 0.012],
-                   pos=pos - np.array([0.0, 0.0, 0.014]), quat=quat, rgba=[0.15, 0.15, 0.15, 1], mass=0.05)
-    return spec
-
-
-def wrist_camera_mount(layout: Layout) -> tuple[np.ndarray, np.ndarray]:
-    """Camera position and quaternion (wxyz) in the link7 frame.
-
-    The hand's approach axis is link7 +z; the fingers close along (1, 1, 0)/sqrt2. The camera sits
-    beside the hand along the closing direction, out past the hand's width, and looks along +z
-    (its -z axis), image up pointing away from the hand: the fingers stay out of the field of
-    view, and in a horizontal side grasp the camera stays level with the fingers (not below them,
-    where it would hit the table).
-    """
-    side = np.array([1.0, 1.0, 0.0]) / np.sqrt(2.0)
-    z_cam = np.array([0.0, 0.0, -1.0])
-    R = np.stack([np.cross(side, z_cam), side, z_cam], axis=1)
-    pos = side * layout.cam_offset_side + np.array([0.0, 0.0, layout.cam_offset_along])
-    return pos, geo.quat_wxyz_from_matrix(R)
-
-
-def _set_physics(spec: mujoco.MjSpec, timestep: float) -> None:
-    spec.option.timestep = timestep
-    spec.option.integrator = mujoco.mjtIntegrator.mjINT_IMPLICITFAST
-    spec.option.cone = mujoco.mjtCone.mjCONE_ELLIPTIC
-    spec.option.impratio = 10.0
-    spec.nuser_actuator = 5
-    spec.visual.quality.offsamples = 0
-    spec.visual.global_.offwidth = 640
-    spec.visual.global_.offheight = 480
-
-
-def add_table(spec: mujoco.MjSpec, layout: Layout) -> None:
-    """A floor and the table (a static body, so that contacts with the arm bases can be excluded)."""
-    spec.worldbody.add_geom(name="floor", type=mujoco.mjtGeom.mjGEOM_PLANE, size=[3, 3, 0.1],
-                            rgba=[0.45, 0.45, 0.48, 1])
-    hx, hy = layout.table_half_size
-    hz = layout.table_top_z / 2
-    table = spec.worldbody.add_body(name="table", pos=[0, 0, hz])
-    table.add_geom(name="table_top", type=mujoco.mjtGeom.mjGEOM_BOX, size=[hx, hy, hz],
-                   rgba=[0.55, 0.42, 0.30, 1], friction=[1.0, 0.005, 0.0001])
-
-
-def add_arm(spec: mujoco.MjSpec, arm: str, layout: Layout) -> None:
-    """Attach one Panda with the prefix ``"<arm>/"`` at its base pose."""
-    T = layout.base_pose(arm)
-    frame = spec.worldbody.add_frame(pos=T[:3, 3], quat=geo.quat_wxyz_from_matrix(T[:3, :3]))
-    child = arm_spec(layout)
-    child.option.timestep = spec.option.timestep  # the parent's options win; avoid the warning
-    spec.attach(child, prefix=f"{arm}/", frame=frame)
-    spec.add_exclude(bodyname1="table", bodyname2=f"{arm}/panda0_link0")
-
-
-def compose_spec(obj=None, layout: Layout = Layout(), arms: tuple[str, ...] = ARM_NAMES,
-                 timestep: float = 0.005) -> mujoco.MjSpec:
-    """The workcell as an MjSpec: table, the given arms, and (if given) the object at the table
-    centre resting on the table, on a free joint, with flat lighting."""
-    spec = mujoco.MjSpec()
-    spec.modelname = "actnerf_workcell"
-    _set_physics(spec, timestep)
-    add_table(spec, layout)
-    for arm in arms:
-        add_arm(spec, arm, layout)
-    if obj is not None:
-        api = _objects_api()
-        api.add_object_to_spec(spec, obj, name="object", pos=object_rest_position(obj, layout),
-                               quat=[1, 0, 0, 0], free_joint=True)
-        api.configure_flat_lighting(spec)
-    else:
-        spec.worldbody.add_light(pos=[0, 0, 3], dir=[0, 0, -1], type=mujoco.mjtLightType.mjLIGHT_DIRECTIONAL)
-    add_render_camera(spec)
-    return spec
-
-
-def object_rest_position(obj, layout: Layout = Layout()) -> np.ndarray:
-    """Centre of the object's bounding box when it rests upright at the table centre."""
-    return np.array([0.0, 0.0, layout.table_top_z + 0.5 * float(obj.height)])
-
-
-def _objects_api():
-    from actnerf_lite import objects  # lazy: the object library is a separate module
-    return objects
-
-
-def _cache_dir() -> str:
-    root = os.environ.get("XDG_CACHE_HOME", os.path.join(os.path.expanduser("~"), ".cache"))
-    return os.path.join(root, "actnerf_lite")
 
 
 def sample_pose_noise(rng: np.random.Generator, n: int | None = None, sigma_pos_m: float = SIGMA_POS_M,
@@ -232,37 +105,110 @@ def apply_pose_noise(T_world_cam: np.ndarray, noise: np.ndarray) -> np.ndarray:
     return T
 
 
-def free_joint_qpos(T: np.ndarray) -> np.ndarray:
-    """The 7 qpos values (position, wxyz quaternion) of a free joint at pose ``T``."""
-    return np.concatenate([T[:3, 3], geo.quat_wxyz_from_matrix(T[:3, :3])])
-
-
 # --------------------------------------------------------------------------- results
 @dataclass
 class Capture:
-    """One wrist-camera image. ``T_world_cam`` is the pose the robot believes (commanded joints
-    through forward kinematics); the image was rendered from the noisy true pose."""
+    """One wrist-camera image. ``T_world_cam`` is the pose the camera reached (forward kinematics
+    of the measured joints), the pose the image was taken from (unless the workcell was built with
+    ``pose_noise=True``: then the image comes from that pose perturbed by 7 mm / 3 deg)."""
 
     rgb: np.ndarray  # (H, W, 3) uint8
     depth: np.ndarray  # (H, W) float32 z-depth, metres
     seg: np.ndarray  # (H, W) int32 geom ids (-1: background)
     object_mask: np.ndarray  # (H, W) bool, pixels of the object's geoms
-    T_world_cam: np.ndarray  # believed camera-to-world pose
+    T_world_cam: np.ndarray  # camera-to-world pose reached
     intr: Intrinsics
     arm: str = ""
 
 
 @dataclass
 class MoveResult:
-    """Outcome of :meth:`Workcell.move`. ``T_world_cam`` is the believed camera pose after the move."""
+    """Outcome of :meth:`Workcell.move`. ``T_world_cam`` is the camera pose reached (forward
+    kinematics of the measured joints after the move), None when not ok."""
 
     ok: bool
-    arm: str
     reason: str
+    arm: str
     T_world_cam: np.ndarray | None
     ik: IKResult | None = None
     seconds_sim: float = 0.0
     seconds_wall: float = 0.0
+
+
+@dataclass
+class Clearance:
+    """Outcome of a clearance check of a configuration or a joint path: ``slack_m`` is the
+    smallest distance beyond the required margins (negative: too close)."""
+
+    ok: bool
+    reason: str
+    slack_m: float = float("inf")
+
+
+@dataclass
+class JointPath:
+    """A checked joint path of one arm: ``waypoints`` (K, 7) after its start (K = 0: it stays)."""
+
+    ok: bool
+    reason: str
+    arm: str
+    waypoints: np.ndarray
+
+
+@dataclass
+class Execution:
+    """Outcome of running a joint trajectory in physics (not ok: the guard stopped it)."""
+
+    ok: bool
+    reason: str
+    seconds_sim: float = 0.0
+
+
+class _TouchWatch:
+    """The touch guard of a trajectory: the distance between the arms (measured joints) and the
+    object (true pose), checked whenever the arms may have covered the gap since the last check.
+
+    An arm that starts closer than :data:`TOUCH_WATCH_M` (stopped there before) may only move
+    away: the limit is then its starting distance less 0.5 mm. Between checks, the arms' motion is
+    bounded by the joint changes times the sweep radii (plus the finger travel)."""
+
+    def __init__(self, wc: "Workcell", allow: np.ndarray | None) -> None:
+        self.wc = wc
+        self.arm_geoms = wc._is_arm_geom.copy()
+        if allow is not None:
+            self.arm_geoms[allow] = False
+        self.idx = np.concatenate([np.concatenate([wc.arms[a].qpos, wc.arms[a].finger_qpos]) for a in ARM_NAMES])
+        self.weight = np.concatenate([np.concatenate([wc._radii[a], np.ones(2)]) for a in ARM_NAMES])
+        self.q_prev = wc.data.qpos[self.idx]
+        d0, _ = self._nearest()
+        self.limit = min(TOUCH_WATCH_M, d0 - 5e-4)
+        self._rearm(d0)
+
+    def _nearest(self) -> tuple[float, str]:
+        return self.wc._checker.nearest(self.wc.data.qpos, self.arm_geoms, self.wc._is_object_geom)
+
+    def _rearm(self, dist: float) -> None:
+        self.budget = (dist if np.isfinite(dist) else self.wc._checker.detect_m) - self.limit
+        self.moved = 0.0
+
+    def check(self) -> str:
+        """After a physics step: the pair that came too close, or ""."""
+        q = self.wc.data.qpos[self.idx]
+        step = float(np.abs(q - self.q_prev) @ self.weight)
+        self.q_prev = q
+        self.moved += step
+        if self.moved + step < self.budget:
+            return ""
+        dist, pair = self._nearest()
+        if dist < self.limit:
+            return pair
+        self._rearm(dist)
+        return ""
+
+
+def other_arm(arm: str) -> str:
+    """The arm that is not ``arm``."""
+    return ARM_NAMES[1] if check_arm(arm) == ARM_NAMES[0] else ARM_NAMES[0]
 
 
 # --------------------------------------------------------------------------- the workcell
@@ -272,38 +218,57 @@ class Workcell:
     ``model`` / ``data`` are the live MuJoCo model and state (for viewers). The true object pose
     must be read through :class:`actnerf_lite.sim.truth.Truth` only; the learner uses
     :attr:`believed_object_pose`, which only pose recovery updates
-    (:meth:`set_believed_object_pose`).
+    (:meth:`set_believed_object_pose`). ``pose_noise=True`` renders every capture from the reached
+    camera pose perturbed by 7 mm / 3 deg (robustness studies); the default renders from the
+    reached pose itself.
     """
 
-    def __init__(self, object_name: str = "cheezit", seed: int = 0, timestep: float = 0.005,
-                 image_size: int | None = None, layout: Layout = Layout(), obj=None):
+    def __init__(self, object_name: str = "cheezit", seed: int = 0, image_size: int | None = None, obj=None,
+                 pose_noise: bool = False, layout: Layout = DEFAULT_LAYOUT, timestep: float = 0.005):
+        if obj is None:
+            from actnerf_lite import objects
+
+            obj = objects.load_object(object_name)
         self.layout = layout
-        self.obj = obj if obj is not None else _objects_api().load_object(object_name)
-        self.object_name = getattr(self.obj, "name", object_name)
+        self.obj = obj
+        self.object_name = getattr(obj, "name", object_name)
         self.seed = seed
+        self.pose_noise = bool(pose_noise)
         self.rng = np.random.default_rng(seed)
-        self.spec = compose_spec(self.obj, layout, timestep=timestep)
+        self.spec = compose_spec(obj, layout, timestep=timestep)
         self.model = self.spec.compile()
         self.data = mujoco.MjData(self.model)
         self.arms = {a: ArmHandles.from_model(self.model, a) for a in ARM_NAMES}
         self._ik = {a: ArmIK(compose_spec(None, layout, arms=(a,), timestep=timestep).compile(), a)
                     for a in ARM_NAMES}
-        self._collide = CollisionChecker(self.model)
-        size = image_size or fast_or(128, 64)
+        self._site_ik: dict[tuple[str, str, int], ArmIK] = {}
+        size = fast_or(128, 64) if image_size is None else int(image_size)
+        if size < 8:
+            raise ValueError(f"image_size must be at least 8 pixels, got {image_size}")
         self.intr = Intrinsics(size, size, CAMERA_FOVY_DEG)
         self._renderer = None
-        self._reach: dict | None = None
+        self._reach: tuple[ReachGrid, dict[str, np.ndarray]] | None = None
         self._flipper = None
-        ext = np.asarray(self.obj.extents, float)
+        ext = np.asarray(obj.extents, float)
         #: Yaw of the default placement: the object's narrower horizontal side faces the arms (x).
         self.placement_yaw_deg = 90.0 if ext[1] < ext[0] else 0.0
-        body = self.model.body("object").id
+        body = self.model.body(OBJECT_BODY).id
         self.object_body = body
         self.object_geoms = np.array([g for g in range(self.model.ngeom)
                                       if in_subtree(self.model, int(self.model.geom_bodyid[g]), body)])
         jnt = self.model.body_jntadr[body]
         self._obj_qpos = int(self.model.jnt_qposadr[jnt])
         self._obj_dof = int(self.model.jnt_dofadr[jnt])
+        arm_of_geom = np.full(self.model.ngeom, -1)
+        for i, a in enumerate(ARM_NAMES):
+            arm_of_geom[self.arms[a].geoms] = i
+        self._arm_index = {a: i for i, a in enumerate(ARM_NAMES)}
+        self._is_arm_geom = arm_of_geom >= 0
+        self._is_object_geom = np.zeros(self.model.ngeom, bool)
+        self._is_object_geom[self.object_geoms] = True
+        self._checker = CollisionChecker(self.model, arm_of_geom, self.object_geoms,
+                                         detect_m=max(OBJECT_MARGIN_M, ENV_MARGIN_M, TOUCH_WATCH_M))
+        self._radii = {a: sweep_radii(self.model, self.arms[a]) for a in ARM_NAMES}
         self.reset()
 
     # ----------------------------------------------------------------- state
@@ -317,7 +282,7 @@ class Workcell:
         mujoco.mj_resetData(self.model, self.data)
         self._commanded = {a: PARK.copy() for a in ARM_NAMES}
         self._fingers = {a: FINGER_OPEN for a in ARM_NAMES}
-        for _a, h in self.arms.items():
+        for h in self.arms.values():
             self.data.qpos[h.qpos] = PARK
             self.data.qpos[h.finger_qpos] = FINGER_OPEN
         T = self.placement_pose(yaw_deg, offset_xy)
@@ -328,6 +293,45 @@ class Workcell:
         self.active_arm: str | None = None
         self._believed_obj = self._true_object_pose()
         self._last_true_cam: dict[str, np.ndarray] = {}
+
+    def get_state(self) -> dict:
+        """Everything the simulation continues from, as numpy arrays and JSON-able values: MuJoCo's
+        full integration state (``mj_getState``), commanded joints and fingers, the believed object
+        pose, the active arm and the random generator's state. :meth:`set_state` restores it; the
+        simulation then continues bit for bit as it would have."""
+        spec = mujoco.mjtState.mjSTATE_INTEGRATION
+        physics = np.empty(mujoco.mj_stateSize(self.model, spec))
+        mujoco.mj_getState(self.model, self.data, physics, spec)
+        return {
+            "object_name": self.object_name,
+            "layout": self.layout.key(),
+            "physics": physics,
+            "commanded": {a: q.copy() for a, q in self._commanded.items()},
+            "fingers": {a: float(f) for a, f in self._fingers.items()},
+            "believed_object_pose": self._believed_obj.copy(),
+            "active_arm": self.active_arm,
+            "rng": self.rng.bit_generator.state,
+            "last_true_cam": {a: T.copy() for a, T in self._last_true_cam.items()},
+        }
+
+    def set_state(self, state: dict) -> None:
+        """Restore a state from :meth:`get_state` (of a workcell with the same object and layout)."""
+        if state.get("object_name") != self.object_name or state.get("layout") != self.layout.key():
+            raise ValueError(f"the state is of a workcell with object {state.get('object_name')!r} and layout "
+                             f"{state.get('layout')!r}; this one has {self.object_name!r} / {self.layout.key()!r}")
+        spec = mujoco.mjtState.mjSTATE_INTEGRATION
+        physics = np.asarray(state["physics"], float)
+        if physics.shape != (mujoco.mj_stateSize(self.model, spec),):
+            raise ValueError(f"the physics state has {physics.size} values; this model needs "
+                             f"{mujoco.mj_stateSize(self.model, spec)}")
+        mujoco.mj_setState(self.model, self.data, physics, spec)
+        self._commanded = {check_arm(a): np.array(q, float).reshape(7) for a, q in state["commanded"].items()}
+        self._fingers = {check_arm(a): float(f) for a, f in state["fingers"].items()}
+        self._believed_obj = geo.check_finite_pose(state["believed_object_pose"], "believed_object_pose").copy()
+        self.active_arm = state["active_arm"]
+        self.rng.bit_generator.state = state["rng"]
+        self._last_true_cam = {a: np.array(T, float) for a, T in state.get("last_true_cam", {}).items()}
+        mujoco.mj_forward(self.model, self.data)
 
     def placement_pose(self, yaw_deg: float = 0.0, offset_xy: tuple[float, float] = (0.0, 0.0)) -> np.ndarray:
         """``T_world_obj`` of the object standing upright at the table centre (before settling)."""
@@ -347,9 +351,19 @@ class Workcell:
         """The arm's commanded joint angles (what the robot believes its joints are at)."""
         return self._commanded[check_arm(arm)].copy()
 
+    def finger_command(self, arm: str) -> float:
+        """The commanded opening of each finger of ``arm`` (m; 0.04 open, 0 closed)."""
+        return float(self._fingers[check_arm(arm)])
+
     def camera_pose(self, arm: str) -> np.ndarray:
         """Believed wrist-camera pose of an arm (forward kinematics of the commanded joints)."""
         return self._ik[check_arm(arm)].fk(self._commanded[arm])
+
+    def reached_camera_pose(self, arm: str) -> np.ndarray:
+        """The wrist-camera pose reached now: forward kinematics of the measured joints (the camera
+        site in the full model), what a robot reads from its joint encoders."""
+        mujoco.mj_kinematics(self.model, self.data)
+        return site_pose(self.data, self.arms[check_arm(arm)].site)
 
     def step(self, seconds: float) -> None:
         """Advance the physics with the current servo targets."""
@@ -374,16 +388,11 @@ class Workcell:
         R = T[:3, :3]
         if not np.allclose(R.T @ R, np.eye(3), atol=1e-4) or np.linalg.det(R) < 0:
             raise ValueError(f"{what} has no valid rotation; build it with geometry.look_at or make_pose")
-        if not self._above_table(T[None, :3, 3])[0]:
+        if not self.layout.above_table(T[None, :3, 3])[0]:
             raise ValueError(
                 f"{what} at {np.round(T[:3, 3], 3).tolist()} is inside or below the table; put the "
                 f"camera at least 2 cm above the table top (z > {self.layout.table_top_z + 0.02:.2f} m)")
         return T
-
-    def _above_table(self, p: np.ndarray, margin: float = 0.02) -> np.ndarray:
-        hx, hy = self.layout.table_half_size
-        over = (np.abs(p[:, 0]) <= hx + margin) & (np.abs(p[:, 1]) <= hy + margin)
-        return np.where(over, p[:, 2] > self.layout.table_top_z + margin, p[:, 2] > margin)
 
     def _arm_list(self, arm: str | None) -> list[str]:
         if arm is None or arm == "either":
@@ -393,26 +402,27 @@ class Workcell:
     # ----------------------------------------------------------------- IK
     def solve_ik(self, arm: str, T_world_cam: np.ndarray, roll_free: bool = True) -> IKResult:
         """Joint angles that put ``arm``'s wrist camera at ``T_world_cam`` (roll about the optical
-        axis left free by default), collision-free with the other arm parked and the object at
-        its believed pose. Unreachable poses give ``ok=False`` and a reason; never raises for them.
-        """
+        axis left free by default), clear of the object at its believed pose, the table and the
+        parked other arm by the safety margins. Unreachable poses give ``ok=False`` and a reason;
+        never raises for them."""
         check_arm(arm)
         T = self.check_camera_pose(T_world_cam)
         return self._solve(arm, T, roll_free)
 
-    def _solve(self, arm: str, T: np.ndarray, roll_free: bool = True,
-               seeds: list[np.ndarray] | None = None, give_up_m: float = np.inf) -> IKResult:
+    def _solve(self, arm: str, T: np.ndarray, roll_free: bool = True, seeds: list[np.ndarray] | None = None,
+               give_up_m: float = np.inf, T_obj: np.ndarray | None = None) -> IKResult:
         """IK from each seed in turn until one is ok; after two seeds, stop early when the best
         residual is still above ``give_up_m`` (clearly out of reach)."""
-        c = self._believed_obj[:3, 3]
-        inside = np.abs(geo.invert(self._believed_obj)[:3] @ np.append(T[:3, 3], 1.0))
+        T_obj = self._believed_obj if T_obj is None else T_obj
+        c = T_obj[:3, 3]
+        inside = np.abs(geo.invert(T_obj)[:3] @ np.append(T[:3, 3], 1.0))
         if np.all(inside <= np.asarray(self.obj.extents) / 2 + 0.01):
             return IKResult(False, self._commanded[arm].copy(), np.inf, np.inf,
                             "the camera would be inside the object; move it further out", arm)
         ik = self._ik[arm]
         look = max(0.05, float(np.dot(c - T[:3, 3], -T[:3, 2])))
         if seeds is None:
-            seeds = [self._commanded[arm]] + self._seeds_for(arm, T[:3, 3])
+            seeds = [self._commanded[arm]] + self.seed_postures(arm, T[:3, 3])
         best: IKResult | None = None
         for n_tried, seed in enumerate(seeds):
             if n_tried >= 2 and best is not None and best.pos_err_m > give_up_m:
@@ -422,8 +432,8 @@ class Workcell:
                 res = IKResult(False, q, pe, re, f"out of reach: best IK residual {pe * 1000:.1f} mm / "
                                f"{re:.1f} deg (tolerance {POS_TOL_M * 1000:.0f} mm / {ROT_TOL_DEG:.0f} deg)", arm)
             else:
-                hits = self._collisions(arm, q)
-                res = IKResult(not hits, q, pe, re, f"collision: {hits[0]}" if hits else "ok", arm)
+                cl = self.clearance(arm, q, T_obj=T_obj)
+                res = IKResult(cl.ok, q, pe, re, cl.reason, arm)
             if res.ok:
                 res.T_world_cam = ik.fk(q)
                 return res
@@ -432,92 +442,238 @@ class Workcell:
                 best = res
         return best
 
-    def _seeds_for(self, arm: str, p_world: np.ndarray) -> list[np.ndarray]:
-        """IK starting postures turned toward a target position (home first)."""
+    def seed_postures(self, arm: str, p_world: np.ndarray) -> list[np.ndarray]:
+        """IK starting postures of ``arm`` turned toward a target position (home first)."""
         pb = geo.invert(self.layout.base_pose(arm)) @ np.append(p_world, 1.0)
         return seed_postures(float(np.arctan2(pb[1], pb[0])))
 
-    def _qpos_with(self, arm: str, q: np.ndarray, T_obj: np.ndarray | None = None) -> np.ndarray:
-        """A configuration for collision checks: ``arm`` at ``q``, the other arm parked, the
-        object at ``T_obj`` (default: its believed pose)."""
-        qpos = self.data.qpos.copy()
-        qpos[self.arms[arm].qpos] = q
-        for other in ARM_NAMES:
-            if other != arm:
-                qpos[self.arms[other].qpos] = PARK
-        T = self._believed_obj if T_obj is None else T_obj
-        qpos[self._obj_qpos:self._obj_qpos + 7] = free_joint_qpos(T)
+    def site_ik(self, arm: str, site: str = "grasp", max_iters: int = 80) -> ArmIK:
+        """An IK solver of ``arm`` for one of its link7 sites (``"grasp"``: between the finger pads;
+        ``"wrist_cam"``), on the arm's small IK model (one per arm, site and iteration cap)."""
+        key = (check_arm(arm), site, int(max_iters))
+        if key not in self._site_ik:
+            self._site_ik[key] = ArmIK(self._ik[arm].model, arm, site=site, max_iters=max_iters)
+        return self._site_ik[key]
+
+    # ----------------------------------------------------------------- clearance and paths
+    def _config(self, arm: str, T_obj: np.ndarray | None,
+                others: dict[str, np.ndarray] | None) -> np.ndarray:
+        """A full qpos from what the robot believes: the other arm at ``others`` (default:
+        parked), commanded fingers, the object at ``T_obj`` (None: left for the caller); ``arm``'s
+        joints are set by the caller."""
+        qpos = self.model.qpos0.copy()
+        for a, h in self.arms.items():
+            qpos[h.qpos] = PARK
+            qpos[h.finger_qpos] = self._fingers[a]
+        for a, qa in (others or {}).items():
+            if a != arm:
+                qpos[self.arms[check_arm(a)].qpos] = qa
+        if T_obj is not None:
+            qpos[self._obj_qpos:self._obj_qpos + 7] = free_joint_qpos(T_obj)
         return qpos
 
-    def _collisions(self, arm: str, q: np.ndarray, allow: np.ndarray | None = None,
-                    T_obj: np.ndarray | None = None) -> list[str]:
-        """Penetrating contacts of ``arm`` at ``q`` (pairs within ``allow`` ignored)."""
-        return self._collide.contacts(self._qpos_with(arm, q, T_obj), self.arms[arm].geoms, allow)
+    def _slack_fn(self, arm: str, T_obj: np.ndarray | Callable[[np.ndarray], np.ndarray], others, allow,
+                  object_margin: float, env_margin: float) -> Callable[[np.ndarray], tuple[float, str]]:
+        """``q -> (slack, pair)`` of ``arm`` with everything else fixed (the object at ``T_obj``,
+        or at ``T_obj(q)`` when it is a function of the configuration)."""
+        moving = callable(T_obj)
+        base = self._config(arm, None if moving else T_obj, others)
+        adr, index, obj = self.arms[arm].qpos, self._arm_index[arm], slice(self._obj_qpos, self._obj_qpos + 7)
 
-    def via_postures(self, arm: str, q_from: np.ndarray, q_to: np.ndarray,
-                     T_obj: np.ndarray | None = None) -> list[np.ndarray] | None:
-        """Via postures (each (1, 7)) for a collision-free joint path ``q_from -> q_to`` of ``arm``
-        (other arm parked, object at ``T_obj``, default its believed pose): none, or through a
-        raised home posture turned toward the start/goal, with the wrist set first or last.
-        None when no option is collision-free (10 checks per straight stretch)."""
+        def slack(q: np.ndarray) -> tuple[float, str]:
+            qpos = base.copy()
+            qpos[adr] = q
+            if moving:
+                qpos[obj] = free_joint_qpos(T_obj(q))
+            return self._checker.slack(qpos, index, allow, object_margin, env_margin)
+
+        return slack
+
+    def clearance(self, arm: str, q: np.ndarray, T_obj: np.ndarray | None = None,
+                  others: dict[str, np.ndarray] | None = None, allow: np.ndarray | None = None,
+                  object_margin: float = OBJECT_MARGIN_M, env_margin: float = ENV_MARGIN_M) -> Clearance:
+        """Clearance check of one configuration: ``arm`` at ``q`` with the object at ``T_obj``
+        (default: its believed pose) and the other arm at ``others`` (default: parked), keeping
+        ``object_margin`` from the object and ``env_margin`` from the table, floor and other arm.
+        Pairs of geoms both in ``allow`` (e.g. the fingers and the object of a grasp) are ignored."""
+        T_obj = self._believed_obj if T_obj is None else T_obj
+        slack, pair = self._slack_fn(check_arm(arm), T_obj, others, allow, object_margin, env_margin)(
+            np.asarray(q, float))
+        if slack >= 0:
+            return Clearance(True, "ok", slack)
+        return Clearance(False, f"collision: {pair} ({-slack * 1000:.0f} mm inside the safety margin)", slack)
+
+    def check_path(self, arm: str, waypoints: np.ndarray, q_from: np.ndarray | None = None,
+                   T_obj: np.ndarray | Callable[[np.ndarray], np.ndarray] | None = None,
+                   others: dict[str, np.ndarray] | None = None, allow: np.ndarray | None = None,
+                   object_margin: float = OBJECT_MARGIN_M, env_margin: float = ENV_MARGIN_M,
+                   carry_radius_m: float = 0.0) -> Clearance:
+        """Clearance check of the straight joint-space polyline ``q_from`` (default: the commanded
+        joints) -> ``waypoints`` (K, 7), the path :meth:`run_joint_trajectory` follows.
+
+        Each stretch is checked at configurations so close that no point of the arm (bound:
+        :func:`~actnerf_lite.sim.arms.sweep_radii`, plus ``carry_radius_m`` for a held object)
+        moves more than :data:`PATH_STEP_M` between two of them. ``T_obj`` is the object pose, or
+        a function of the configuration (an object carried in the hand). A path may start inside
+        the margins (an arm that the touch guard stopped) as long as it moves away: its slack must
+        not shrink until it is clear."""
+        arm = check_arm(arm)
+        T_obj = self._believed_obj if T_obj is None else T_obj
+        slack_at = self._slack_fn(arm, T_obj, others, allow, object_margin, env_margin)
+        radii = self._radii[arm] + carry_radius_m
+        q_prev = self._commanded[arm] if q_from is None else np.asarray(q_from, float)
+        s_prev, _ = slack_at(q_prev)
+        escaping, worst = s_prev < 0, s_prev
+        for q1 in np.atleast_2d(np.asarray(waypoints, float)):
+            n = max(1, int(np.ceil(float(np.abs(q1 - q_prev) @ radii) / PATH_STEP_M)))
+            for k in range(1, n + 1):
+                s, pair = slack_at(q_prev + (q1 - q_prev) * (k / n))
+                if s < 0 and not (escaping and s >= s_prev - 1e-6):
+                    return Clearance(False, f"collision: {pair} ({-s * 1000:.0f} mm inside the safety margin)", s)
+                escaping = escaping and s < 0
+                s_prev, worst = s, min(worst, s)
+            q_prev = q1
+        return Clearance(True, "ok", worst)
+
+    def plan_joint_path(self, arm: str, q_to: np.ndarray, q_from: np.ndarray | None = None,
+                        T_obj: np.ndarray | None = None, others: dict[str, np.ndarray] | None = None) -> JointPath:
+        """A checked joint path of ``arm`` from ``q_from`` (default: its commanded joints) to
+        ``q_to``, with the object at ``T_obj`` (default: believed) and the other arm at ``others``
+        (default: parked): straight, or through a raised home posture turned toward the start/goal,
+        with the wrist set first or last; the first option that :meth:`check_path` passes."""
+        arm = check_arm(arm)
+        q_from = self._commanded[arm].copy() if q_from is None else np.asarray(q_from, float)
+        q_to = np.asarray(q_to, float)
         high_from, high_to = HOME.copy(), HOME.copy()
         high_from[0], high_to[0] = q_from[0], q_to[0]
         wrist_to, wrist_from = high_to.copy(), high_from.copy()
         wrist_to[4:], wrist_from[4:] = q_to[4:], q_from[4:]
         options = [[], [high_to], [high_from, high_to], [wrist_from, high_from, high_to, wrist_to],
                    [high_to, wrist_to], [wrist_from, high_from, high_to]]
+        first = ""
         for vias in options:
-            path = [q_from] + vias + [q_to]
-            if all(not self._collisions(arm, a + (b - a) * u, T_obj=T_obj)
-                   for a, b in zip(path[:-1], path[1:]) for u in np.linspace(0.1, 1.0, 10)):
-                return [v[None] for v in vias]
-        return None
+            way = np.array(vias + [q_to])
+            check = self.check_path(arm, way, q_from, T_obj=T_obj, others=others)
+            if check.ok:
+                return JointPath(True, "ok", arm, way)
+            first = first or check.reason
+        return JointPath(False, f"{arm}: no joint path keeps the safety margins (direct or via a raised "
+                         f"posture); direct: {first}", arm, np.zeros((0, 7)))
 
-    def _choose(self, arms: list[str], T: np.ndarray, roll_free: bool = True) -> IKResult:
-        """Solve for each arm: the one that reaches, else (both reach) the cheaper, i.e. the shorter
-        execution time (its own trajectory plus parking the other arm if that one is out)."""
-        results = [self._solve(a, T, roll_free) for a in arms]
-        good = [r for r in results if r.ok]
-        if good:
-            return min(good, key=lambda r: self.move_seconds(r.arm, r.q))
-        return min(results, key=lambda r: r.pos_err_m + 0.0025 * r.rot_err_deg)
+    def plan_park(self, arm: str) -> JointPath:
+        """The checked path that parks the arm other than ``arm`` (``arm`` held at its commanded
+        joints); ok with no waypoints when it is parked already. Every move and flip parks the
+        other arm through this path first."""
+        other = other_arm(arm)
+        if np.allclose(self._commanded[other], PARK):
+            return JointPath(True, "ok", other, np.zeros((0, 7)))
+        path = self.plan_joint_path(other, PARK, others={arm: self._commanded[arm]})
+        if not path.ok:
+            path.reason = f"cannot park the {other} arm: {path.reason}"
+        return path
 
+    # ----------------------------------------------------------------- execution
+    def run_path(self, path: JointPath, peak_speed: float = PEAK_SPEED, settle_s: float = 0.25,
+                 allow_touch: np.ndarray | None = None) -> Execution:
+        """Execute a checked :class:`JointPath` with the touch guard on."""
+        if not path.ok:
+            raise ValueError(f"cannot run a path that failed its check: {path.reason}")
+        if len(path.waypoints) == 0:
+            return Execution(True, "ok", 0.0)
+        return self.run_joint_trajectory({path.arm: path.waypoints}, settle_s=settle_s, peak_speed=peak_speed,
+                                         allow_touch=allow_touch)
+
+    def run_joint_trajectory(self, targets: dict[str, np.ndarray], settle_s: float = 0.25,
+                             fingers: dict[str, float] | None = None, peak_speed: float = PEAK_SPEED,
+                             guard: bool = True, allow_touch: np.ndarray | None = None) -> Execution:
+        """Drive arms through joint waypoints (per arm a (7,) target or a (K, 7) path) with one
+        min-jerk profile along the path (timed so the fastest joint peaks at ``peak_speed``),
+        optionally moving fingers linearly, then let the servos settle.
+
+        With ``guard`` (the default) every physics step is watched: when a geom of an arm, other
+        than those in ``allow_touch``, comes within :data:`TOUCH_WATCH_M` of the object (or, for an
+        arm that starts that close, any closer than it started), the moving arms stop and hold
+        their measured configuration, and the result is not ok."""
+        fingers = fingers or {}
+        sim0 = self.data.time
+        way = {a: np.vstack([self._commanded[a], np.atleast_2d(np.asarray(q, float))]) for a, q in targets.items()}
+        f0 = {a: self._fingers[a] for a in fingers}
+        length = max([min_jerk_path(w, np.ones(1))[1] for w in way.values()] + [0.0])
+        dur = max(0.3, 1.875 * length / peak_speed) if targets else 0.0
+        dur = max(dur, 0.3 if fingers else 0.0)
+        dt = self.model.opt.timestep
+        n = int(np.ceil(dur / dt))
+        s = (np.arange(1, n + 1) * dt) / max(dur, 1e-9)
+        paths = {a: min_jerk_path(w, s)[0] for a, w in way.items()}
+        n_settle = int(round(settle_s / dt))
+        watch = _TouchWatch(self, allow_touch) if guard else None
+        for i in range(n + n_settle):
+            if i < n:
+                for a, path in paths.items():
+                    self._commanded[a] = path[i]
+                for a, f in fingers.items():
+                    self._fingers[a] = f0[a] + (f - f0[a]) * min(1.0, s[i])
+                self._apply_ctrl()
+            mujoco.mj_step(self.model, self.data)
+            touch = watch.check() if watch is not None else ""
+            if touch:
+                self._hold(list(targets) + list(fingers))
+                phase = "moving" if i < n else "settling"
+                return Execution(False, f"touched the object while {phase}: {touch} within "
+                                 f"{TOUCH_WATCH_M * 1000:.0f} mm; the arm stopped and holds its configuration",
+                                 self.data.time - sim0)
+        mujoco.mj_forward(self.model, self.data)
+        return Execution(True, "ok", self.data.time - sim0)
+
+    def _hold(self, arms: list[str], settle_s: float = 0.2) -> None:
+        """Stop: command the measured joints of ``arms`` (fingers as they were commanded) and let
+        the servos come to rest."""
+        for a in dict.fromkeys(arms):
+            self._commanded[a] = self.data.qpos[self.arms[a].qpos].copy()
+        self._apply_ctrl()
+        self.step(settle_s)
+        mujoco.mj_forward(self.model, self.data)
+
+    # ----------------------------------------------------------------- reachability
     def move_seconds(self, arm: str, q: np.ndarray) -> float:
         """Simulated seconds to bring ``arm`` to ``q``, parking the other arm first if needed."""
         t = min_jerk_duration(self._commanded[arm], q)
-        for other in ARM_NAMES:
-            if other != arm and not np.allclose(self._commanded[other], PARK):
-                t += min_jerk_duration(self._commanded[other], PARK)
+        other = other_arm(arm)
+        if not np.allclose(self._commanded[other], PARK):
+            t += min_jerk_duration(self._commanded[other], PARK)
         return t
 
-    # ----------------------------------------------------------------- reachability
-    def reachable(self, poses_world: np.ndarray, arm: str = "either", budget_s: float = 0.3) -> np.ndarray:
-        """Which camera poses (N, 4, 4) some arm (or the given one) can reach, collision-free.
+    def reachable(self, poses_world: np.ndarray, arm: str = "either", max_ik: int = 0) -> np.ndarray:
+        """Which camera poses (N, 4, 4) some arm (or the given one) can reach with the margins.
 
         Looks poses up in a precomputed map over the view shell around the object (cached under
-        ``~/.cache/actnerf_lite``); poses between reachable and unreachable cells, or that do not
-        look at the object's centre, are settled by IK while ``budget_s`` lasts, then by the
-        interpolated map. Poses inside/below the table are unreachable (False); NaN raises.
-        """
+        ``~/.cache/actnerf_lite``). Poses between reachable and unreachable cells, or that do not
+        look at the object's centre, are settled by IK (from the seed postures, so the answer does
+        not depend on where the arms are), the most doubtful first, for up to ``max_ik`` poses in
+        all; the rest by the interpolated map. Deterministic. Poses inside/below the table are
+        unreachable (False); NaN raises."""
         P = geo.check_finite_pose(poses_world, "poses_world").reshape(-1, 4, 4)
         arms = self._arm_list(arm)
+        if int(max_ik) < 0:
+            raise ValueError(f"max_ik must be a count >= 0, got {max_ik}")
         grid, maps = self.reach_map()
         pos = P[:, :3, 3]
-        to_c = grid.center - pos
-        gaze_ok = geo.angle_between_deg(-P[:, :3, 2], to_c) < 5.0
+        gaze_ok = geo.angle_between_deg(-P[:, :3, 2], grid.center - pos) < 5.0
         out = np.zeros(len(P), bool)
-        valid = self._above_table(pos)
-        deadline = time.perf_counter() + budget_s
+        valid = self.layout.above_table(pos)
+        budget = int(max_ik)
         for a in arms:
             p = interpolate_map(grid, maps[a], pos)
             p[~gaze_ok] = np.nan
             sure = np.isfinite(p) & ((p == 0) | (p == 1))
             out |= valid & sure & (p == 1)
             todo = np.flatnonzero(valid & ~sure & ~out)
-            todo = todo[np.argsort(np.abs(np.nan_to_num(p[todo], nan=0.5) - 0.5))]  # most doubtful first
+            todo = todo[np.argsort(np.abs(np.nan_to_num(p[todo], nan=0.5) - 0.5), kind="stable")]  # doubtful first
             for i in todo:
-                if time.perf_counter() < deadline:
-                    out[i] = self._solve(a, P[i], give_up_m=MAP_GIVE_UP_M).ok
+                if budget > 0:
+                    budget -= 1
+                    seeds = self.seed_postures(a, P[i, :3, 3])
+                    out[i] = self._solve(a, P[i], seeds=seeds, give_up_m=MAP_GIVE_UP_M).ok
                 else:
                     out[i] = np.isfinite(p[i]) and p[i] >= 0.5
         return out
@@ -535,9 +691,9 @@ class Workcell:
                                            list(np.asarray(self.obj.extents).round(4).tolist()),
                                            grid.radii.tolist(), grid.elevations_deg.tolist(),
                                            grid.azimuths_deg.tolist()]).encode()).hexdigest()[:16]
-            path = os.path.join(_cache_dir(), f"reach_{key}.npz")
+            path = os.path.join(cache_dir(), f"reach_{key}.npz")
             if os.path.exists(path):
-                with np.load(path) as f:
+                with np.load(path, allow_pickle=False) as f:
                     maps = {a: f[a] for a in ARM_NAMES}
             else:
                 maps = {a: self._compute_map(a, grid) for a in ARM_NAMES}
@@ -551,50 +707,58 @@ class Workcell:
     def _compute_map(self, arm: str, grid: ReachGrid) -> np.ndarray:
         """Sweep the grid (azimuth innermost, warm-starting from the previous solution), with the
         object upright at the grid centre and the other arm parked."""
-        saved = self._believed_obj
-        self._believed_obj = self.placement_pose()
+        T_obj = self.placement_pose()
         poses = grid.poses()
         ok = np.zeros(poses.shape[:3], bool)
-        try:
-            for i in range(poses.shape[0]):
-                for j in range(poses.shape[1]):
-                    warm = None
-                    for k in range(poses.shape[2]):
-                        T = poses[i, j, k]
-                        if not self._above_table(T[None, :3, 3])[0]:
-                            continue
-                        starts = self._seeds_for(arm, T[:3, 3])
-                        res = self._solve(arm, T, seeds=starts if warm is None else [warm] + starts,
-                                          give_up_m=MAP_GIVE_UP_M)
-                        ok[i, j, k] = res.ok
-                        warm = res.q if res.ok else None
-        finally:
-            self._believed_obj = saved
+        for i in range(poses.shape[0]):
+            for j in range(poses.shape[1]):
+                warm = None
+                for k in range(poses.shape[2]):
+                    T = poses[i, j, k]
+                    if not self.layout.above_table(T[None, :3, 3])[0]:
+                        continue
+                    starts = self.seed_postures(arm, T[:3, 3])
+                    res = self._solve(arm, T, seeds=starts if warm is None else [warm] + starts,
+                                      give_up_m=MAP_GIVE_UP_M, T_obj=T_obj)
+                    ok[i, j, k] = res.ok
+                    warm = res.q if res.ok else None
         return ok
 
     # ----------------------------------------------------------------- Move
     def move(self, T_world_cam: np.ndarray, arm: str | None = None, roll_free: bool = True) -> MoveResult:
-        """Put a wrist camera at ``T_world_cam``: choose the arm (given, else the one that reaches,
-        else the cheaper), park the other one, and run a min-jerk joint trajectory in physics.
-        An unreachable pose leaves the robot still and returns ``ok=False`` with the reason."""
-        t0 = time.perf_counter()
+        """Put a wrist camera at ``T_world_cam``.
+
+        Solves IK for the given arm (else both), and tries the solutions cheapest first (the
+        shorter execution, parking the other arm included): the one whose park path and joint
+        path both pass the clearance check is executed with the touch guard on. When none passes,
+        nothing moves; when the guard stops the arm, the move fails with the reason ("touched the
+        object ..."). Either way ``ok=False`` and the reason say why."""
+        t0, sim0 = time.perf_counter(), self.data.time
         T = self.check_camera_pose(T_world_cam)
-        res = self._choose(self._arm_list(arm), T, roll_free)
-        if not res.ok:
-            return MoveResult(False, res.arm, res.reason, None, res, 0.0, time.perf_counter() - t0)
-        if roll_free:
-            res = self._prefer_requested_roll(res, T)
-        vias = self.via_postures(res.arm, self._commanded[res.arm], res.q)
-        if vias is None:
-            return MoveResult(False, res.arm, "no collision-free joint path to the pose (direct or via a "
-                              "raised posture)", None, res, 0.0, time.perf_counter() - t0)
-        sim0 = self.data.time
-        for other in ARM_NAMES:
-            if other != res.arm and not np.allclose(self._commanded[other], PARK):
-                self.run_joint_trajectory({other: PARK})
-        self.run_joint_trajectory({res.arm: np.vstack(vias + [res.q[None]])})
-        self.active_arm = res.arm
-        return MoveResult(True, res.arm, "ok", self.camera_pose(res.arm), res, self.data.time - sim0,
+        results = [self._solve(a, T, roll_free) for a in self._arm_list(arm)]
+        good = sorted((r for r in results if r.ok), key=lambda r: self.move_seconds(r.arm, r.q))
+        if not good:
+            res = min(results, key=lambda r: r.pos_err_m + 0.0025 * r.rot_err_deg)
+            return MoveResult(False, res.reason, res.arm, None, res, 0.0, time.perf_counter() - t0)
+        reasons = []
+        for res in good:
+            rolled = self._prefer_requested_roll(res, T) if roll_free else res
+            for sol in [rolled] + ([res] if rolled is not res else []):
+                park = self.plan_park(sol.arm)
+                path = self.plan_joint_path(sol.arm, sol.q) if park.ok else park
+                if not path.ok:
+                    reasons.append(path.reason)
+                    continue
+                for p in (park, path):
+                    run = self.run_path(p)
+                    if not run.ok:
+                        self.active_arm = None
+                        return MoveResult(False, f"{p.arm} arm {run.reason}", sol.arm, None, sol,
+                                          self.data.time - sim0, time.perf_counter() - t0)
+                self.active_arm = sol.arm
+                return MoveResult(True, "ok", sol.arm, self.reached_camera_pose(sol.arm), sol,
+                                  self.data.time - sim0, time.perf_counter() - t0)
+        return MoveResult(False, "; ".join(dict.fromkeys(reasons)), good[0].arm, None, good[0], 0.0,
                           time.perf_counter() - t0)
 
     def _prefer_requested_roll(self, res: IKResult, T: np.ndarray) -> IKResult:
@@ -611,36 +775,7 @@ class Workcell:
             q[6] += sign * roll
             seeds.append(q)
         full = self._solve(res.arm, T, roll_free=False, seeds=seeds)
-        if full.ok:
-            full.reason = "ok"
-            return full
-        return res
-
-    def run_joint_trajectory(self, targets: dict[str, np.ndarray], settle_s: float = 0.25,
-                             fingers: dict[str, float] | None = None, peak_speed: float = PEAK_SPEED) -> float:
-        """Drive arms through joint waypoints (per arm a (7,) target or a (K, 7) path) with one
-        min-jerk profile along the path (timed so the fastest joint peaks at ``peak_speed``),
-        optionally moving fingers linearly, then let the servos settle. Returns sim seconds."""
-        fingers = fingers or {}
-        way = {a: np.vstack([self._commanded[a], np.atleast_2d(np.asarray(q, float))]) for a, q in targets.items()}
-        f0 = {a: self._fingers[a] for a in fingers}
-        length = max([min_jerk_path(w, np.ones(1))[1] for w in way.values()] + [0.0])
-        dur = max(0.3, 1.875 * length / peak_speed) if targets else 0.0
-        dur = max(dur, 0.3 if fingers else 0.0)
-        dt = self.model.opt.timestep
-        n = int(np.ceil(dur / dt))
-        s = (np.arange(1, n + 1) * dt) / max(dur, 1e-9)
-        paths = {a: min_jerk_path(w, s)[0] for a, w in way.items()}
-        for i in range(n):
-            for a, path in paths.items():
-                self._commanded[a] = path[i]
-            for a, f in fingers.items():
-                self._fingers[a] = f0[a] + (f - f0[a]) * min(1.0, s[i])
-            self._apply_ctrl()
-            mujoco.mj_step(self.model, self.data)
-        self.step(settle_s)
-        mujoco.mj_forward(self.model, self.data)
-        return (n * dt) + settle_s
+        return full if full.ok else res
 
     # ----------------------------------------------------------------- Capture
     @property
@@ -650,31 +785,31 @@ class Workcell:
             self._renderer = SceneRenderer(self.model, self.intr.height, self.intr.width)
         return self._renderer
 
-    def capture(self, arm: str | None = None, noise: bool = True) -> Capture:
+    def capture(self, arm: str | None = None) -> Capture:
         """Take an image with an arm's wrist camera (default: the arm that moved last).
 
-        The image is rendered from the achieved camera pose (physics) perturbed by actuation noise
-        (``noise=True``: 7 mm, 3 degrees); the returned ``T_world_cam`` is the believed pose
-        (commanded joints through forward kinematics)."""
+        ``T_world_cam`` is the pose the camera reached (forward kinematics of the measured joints),
+        the pose the image is rendered from; with ``pose_noise=True`` the image comes from that
+        pose perturbed by 7 mm / 3 deg while the reached pose is still returned."""
         arm = check_arm(arm) if arm is not None else self.active_arm
         if arm is None:
-            raise ValueError("no arm has moved yet: call move(pose) first or pass arm='left'/'right'")
+            raise ValueError("no arm has moved to a view yet: call move(pose) first or pass arm='left'/'right'")
         mujoco.mj_forward(self.model, self.data)
-        T_true = site_pose(self.data, self.arms[arm].site)
-        if noise:
-            T_true = apply_pose_noise(T_true, sample_pose_noise(self.rng))
-        self._last_true_cam[arm] = T_true
-        frame = self.renderer.render(self.data, T_true, self.intr.fovy_deg)
+        T_reached = site_pose(self.data, self.arms[arm].site)
+        T_image = apply_pose_noise(T_reached, sample_pose_noise(self.rng)) if self.pose_noise else T_reached
+        self._last_true_cam[arm] = T_image
+        frame = self.renderer.render(self.data, T_image, self.intr.fovy_deg)
         mask = np.isin(frame.seg, self.object_geoms)
-        return Capture(frame.rgb, frame.depth, frame.seg, mask, self.camera_pose(arm), self.intr, arm)
+        return Capture(frame.rgb, frame.depth, frame.seg, mask, T_reached, self.intr, arm)
 
     # ----------------------------------------------------------------- Flip
     def flip(self, grasp=None):
         """Grasp the object (``flip.Grasp`` in the object frame; None = the default mid-height
-        lateral grasp), lift, turn it over about a horizontal axis, put it back, release, retreat.
-        Returns a ``flip.FlipResult``. The believed object pose is left as it was: pose recovery
-        updates it (``FlipResult.T_world_obj_intended`` is its nominal start)."""
-        from actnerf_lite.sim.flip import FlipPlanner  # flip imports this module's helpers
+        lateral grasp), lift, turn it over about the hand's approach axis, put it back, release,
+        retreat. Returns a ``flip.FlipResult``; when no plan exists nothing moves (``ok=False``).
+        The believed object pose is left as it was: pose recovery updates it
+        (``FlipResult.T_world_obj_intended`` is its nominal start)."""
+        from actnerf_lite.sim.flip import FlipPlanner  # the flip builds on this module, not the reverse
 
         if self._flipper is None:
             self._flipper = FlipPlanner(self)
@@ -687,25 +822,3 @@ class Workcell:
         if self._renderer is not None:
             self._renderer.close()
             self._renderer = None
-
-
-def view_shell(center: np.ndarray, radius: float, n: int = 300, min_elev_deg: float = 10.0,
-               max_elev_deg: float = 90.0) -> np.ndarray:
-    """``n`` camera poses spread evenly over the upper view shell (elevation band) around
-    ``center``, each looking at it: the set the reachable share is reported on."""
-    eyes = geo.hemisphere_fibonacci(n, radius, min_elev_deg, max_elev_deg) + np.asarray(center, float)
-    return geo.look_at(eyes, center)
-
-
-def reachable_share(wc: Workcell, radius: float, n: int = 300, exact: bool = True) -> dict[str, float]:
-    """Share of the view shell at ``radius`` around the believed object centre reachable by each
-    arm and by either: ``exact`` solves IK (+ collision check) for every pose, else the fast
-    :meth:`Workcell.reachable` query (map + IK on demand)."""
-    poses = view_shell(wc.believed_object_pose[:3, 3], radius, n)
-    if exact:
-        per_arm = {a: np.array([wc.solve_ik(a, T).ok for T in poses]) for a in ARM_NAMES}
-    else:
-        per_arm = {a: wc.reachable(poses, a) for a in ARM_NAMES}
-    out = {a: float(v.mean()) for a, v in per_arm.items()}
-    out["either"] = float(np.mean(per_arm["left"] | per_arm["right"]))
-    return out

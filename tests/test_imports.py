@@ -1,0 +1,77 @@
+"""Package structure: no import cycle (imports inside functions included), and the flip builds
+on the workcell's public primitives only."""
+from __future__ import annotations
+
+import ast
+from pathlib import Path
+
+import actnerf_lite
+
+ROOT = Path(actnerf_lite.__file__).parent
+
+
+def module_imports() -> dict[str, set[str]]:
+    """{module: kit modules it imports anywhere in its source}."""
+    mods = {}
+    for p in ROOT.rglob("*.py"):
+        parts = ("actnerf_lite",) + p.relative_to(ROOT).with_suffix("").parts
+        name = ".".join(parts[:-1] if parts[-1] == "__init__" else parts)
+        mods[name] = p
+    graph = {m: set() for m in mods}
+    for m, p in mods.items():
+        for node in ast.walk(ast.parse(p.read_text())):
+            if isinstance(node, ast.ImportFrom) and node.module and node.level == 0:
+                names = [node.module] + [f"{node.module}.{a.name}" for a in node.names]
+            elif isinstance(node, ast.Import):
+                names = [a.name for a in node.names]
+            else:
+                continue
+            graph[m] |= {n for n in names if n in mods and n != m and not m.startswith(n + ".")}
+    return graph
+
+
+def find_cycle(graph: dict[str, set[str]]) -> list[str] | None:
+    state: dict[str, int] = {}
+    path: list[str] = []
+
+    def visit(u: str) -> list[str] | None:
+        state[u] = 1
+        path.append(u)
+        for v in sorted(graph[u]):
+            if state.get(v) == 1:
+                return path[path.index(v):] + [v]
+            if v not in state and (cycle := visit(v)):
+                return cycle
+        path.pop()
+        state[u] = 2
+        return None
+
+    for m in sorted(graph):
+        if m not in state and (cycle := visit(m)):
+            return cycle
+    return None
+
+
+def test_no_import_cycle_in_the_package():
+    graph = module_imports()
+    assert "actnerf_lite.sim.scene" in graph["actnerf_lite.sim.workcell"]
+    assert find_cycle(graph) is None, " -> ".join(find_cycle(graph))
+    assert find_cycle({"a": {"b"}, "b": {"c"}, "c": {"a"}}) == ["a", "b", "c", "a"]  # the finder finds one
+
+
+def test_flip_uses_only_the_workcells_public_primitives():
+    tree = ast.parse((ROOT / "sim" / "flip.py").read_text())
+    private = []
+    for node in ast.walk(tree):
+        if isinstance(node, ast.Attribute) and node.attr.startswith("_"):
+            base = node.value
+            is_wc = (isinstance(base, ast.Name) and base.id == "wc") or (
+                isinstance(base, ast.Attribute) and base.attr == "wc")
+            if is_wc:
+                private.append(node.attr)
+    assert private == []
+    graph = module_imports()
+    assert "actnerf_lite.sim.workcell" not in graph["actnerf_lite.sim.flip"]
+    workcell_top = ast.parse((ROOT / "sim" / "workcell.py").read_text()).body
+    top_imports = {n.module for n in workcell_top if isinstance(n, ast.ImportFrom)}
+    assert "actnerf_lite.sim.flip" not in top_imports

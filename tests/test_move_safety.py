@@ -1,0 +1,102 @@
+"""A move never disturbs the object: checked joint paths (parking included), the touch guard, and
+seeded moves over the view shell measured on the simulator's truth."""
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from actnerf_lite import geometry as geo
+from actnerf_lite.config import fast_or
+from actnerf_lite.objects import OBJECT_NAMES
+from actnerf_lite.sim.arms import PARK
+from actnerf_lite.sim.trials import move_trials
+from actnerf_lite.sim.truth import Truth
+from actnerf_lite.sim.workcell import Workcell
+
+#: The disturbance a move may cause at most (the object's true pose before vs after).
+MAX_SHIFT_MM, MAX_TURN_DEG = 1.0, 0.5
+
+
+def shift(T0: np.ndarray, T1: np.ndarray) -> tuple[float, float]:
+    rot, pos = geo.pose_error(T0, T1)
+    return 1000 * pos, rot
+
+
+def test_the_notebook_moves_leave_the_box_standing():
+    """Notebook 07's sequence: the right arm's move parks the left arm first; its straight joint
+    path back to the parked posture runs through the box (once knocked 20 cm away and 100 deg
+    over), so the move must park it another way."""
+    wc = Workcell("cheezit", seed=0, image_size=48)
+    truth = Truth(wc)
+    T0 = truth.object_pose()
+    c = wc.believed_object_pose[:3, 3]
+    for i, offset in enumerate([(-0.30, 0.10, 0.20), (-0.15, -0.30, 0.15), (0.30, 0.05, 0.25)]):
+        if i == 2:
+            straight = wc.check_path("left", PARK[None])
+            assert not straight.ok and "object" in straight.reason  # the path that knocked it over
+        mr = wc.move(geo.look_at(c + np.asarray(offset), c))
+        assert mr.ok, mr.reason
+        assert mr.arm == ("left" if i < 2 else "right")
+        mm, deg = shift(T0, truth.object_pose())
+        assert mm < MAX_SHIFT_MM and deg < MAX_TURN_DEG, (offset, mm, deg)
+    np.testing.assert_allclose(wc.commanded_q("left"), PARK)
+    wc.close()
+
+
+@pytest.mark.parametrize("name", fast_or(list(OBJECT_NAMES), ["cheezit", "mug", "basket"]))
+def test_seeded_moves_over_the_view_shell_never_disturb_the_object(name):
+    n = fast_or(100, 12)
+    res = move_trials(name, moves=n, seed=7)
+    assert res["max_object_shift_mm"] < MAX_SHIFT_MM and res["max_object_turn_deg"] < MAX_TURN_DEG, res
+    assert res["ok_rate"] >= 0.75, [r["reason"] for r in res["per_move"] if not r["ok"]]
+    assert res["arms_used"] == ["left", "right"]
+
+
+def test_a_path_into_the_object_is_refused_with_the_reason():
+    wc = Workcell("cheezit", seed=0, image_size=16)
+    T_obj = wc.believed_object_pose
+    T_in = geo.make_pose(geo.Rotation.from_euler("y", 90, degrees=True).as_matrix(), T_obj[:3, 3])
+    q_in, pe, _ = wc.site_ik("left", "grasp").solve(T_in, PARK, roll_free=False)  # the hand inside the box
+    assert pe < 0.01
+    assert "object" in wc.clearance("left", q_in).reason and not wc.clearance("left", q_in).ok
+    before = wc.data.qpos.copy()
+    path = wc.plan_joint_path("left", q_in)
+    assert not path.ok and "object" in path.reason
+    assert not wc.check_path("left", q_in[None]).ok
+    np.testing.assert_array_equal(wc.data.qpos, before)  # checking moved nothing
+    # the same configuration with the object believed elsewhere is clear: the object was the reason
+    far = T_obj.copy()
+    far[1, 3] += 0.6
+    assert wc.clearance("left", q_in, T_obj=far).ok
+    wc.close()
+
+
+def test_the_guard_stops_an_arm_before_it_touches_the_object():
+    """With a wrong belief (the box believed 50 cm away) the planner sends the arm through the true
+    box: the touch guard stops it, the move fails with the reason, the box stays put; with the
+    belief corrected, the stopped arm backs out and the next move works."""
+    wc = Workcell("cheezit", seed=0, image_size=16)
+    truth = Truth(wc)
+    T0 = truth.object_pose()
+    c = T0[:3, 3]
+    wrong = T0.copy()
+    wrong[1, 3] += 0.5
+    wc.set_believed_object_pose(wrong)
+    stopped = None
+    for offset in [(0.12, 0.0, 0.08), (-0.12, 0.0, 0.08), (0.0, 0.12, 0.06), (0.0, -0.12, 0.06)]:
+        mr = wc.move(geo.look_at(c + np.asarray(offset), c))
+        mm, deg = shift(T0, truth.object_pose())
+        assert mm < MAX_SHIFT_MM and deg < MAX_TURN_DEG, (offset, mr.reason, mm, deg)
+        if not mr.ok and "touched the object" in mr.reason:
+            stopped = mr
+            break
+    assert stopped is not None, "a move through the true box should have been stopped"
+    assert stopped.T_world_cam is None
+    arm = stopped.arm
+    np.testing.assert_allclose(wc.commanded_q(arm), wc.data.qpos[wc.arms[arm].qpos], atol=0.02)  # it holds
+    wc.set_believed_object_pose(T0)
+    mr = wc.move(geo.look_at(c + np.array([0.3, 0.05, 0.25]), c))
+    assert mr.ok, mr.reason
+    mm, deg = shift(T0, truth.object_pose())
+    assert mm < MAX_SHIFT_MM and deg < MAX_TURN_DEG
+    wc.close()
