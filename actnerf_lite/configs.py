@@ -8,9 +8,35 @@ instant.
 """
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+import os
+from dataclasses import MISSING, dataclass, field, fields
 
 from actnerf_lite.config import fast_or
+
+
+def default_of(cls: type, name: str, fast: bool = False):
+    """The default of field ``name`` of config class ``cls`` in real or fast mode (for ``--help``
+    texts, which show both without stating them twice)."""
+    f = next((f for f in fields(cls) if f.name == name), None)
+    if f is None:
+        raise KeyError(f"{cls.__name__} has no setting {name!r}")
+    if f.default is not MISSING:
+        return f.default
+    old = os.environ.get("ACTNERF_FAST")
+    os.environ["ACTNERF_FAST"] = "1" if fast else "0"
+    try:
+        return f.default_factory()
+    finally:
+        if old is None:
+            del os.environ["ACTNERF_FAST"]
+        else:
+            os.environ["ACTNERF_FAST"] = old
+
+
+def default_text(cls: type, name: str) -> str:
+    """``"default X"`` or ``"default X, fast Y"`` for a config field (``--help`` texts)."""
+    real, fast = default_of(cls, name), default_of(cls, name, fast=True)
+    return f"default {real}" if real == fast else f"default {real}, fast {fast}"
 
 
 @dataclass
@@ -30,23 +56,91 @@ class FitConfig:
     occupancy_every: int = 16  # refresh the occupancy grid every this many steps
 
 
+#: The uncertainty measures (paper eq. 3-5 and Table II; see :mod:`actnerf_lite.uncertainty`).
+MEASURES: tuple[str, ...] = ("rgb", "depth", "entropy", "epistemic", "total")
+#: The planner's local refinements (see :mod:`actnerf_lite.planning`).
+REFINEMENTS: tuple[str, ...] = ("pattern", "gradient", "none")
+
 
 @dataclass
 class PlannerConfig:
-    """Search settings (defaults: method.md; fast mode shrinks them)."""
+    """Next-best-action search (paper IV-B, eq. 6-8): the authors' settings where they state one;
+    the fast mode shrinks the sizes."""
 
-    n_candidates: int = field(default_factory=lambda: fast_or(300, 64))
-    k: int = field(default_factory=lambda: fast_or(10, 4))
-    min_sep_deg: float = 40.0
-    shell: tuple[float, float] = (0.8, 1.2)
-    score_res: int = field(default_factory=lambda: fast_or(20, 12))  # px, square candidate renders
+    lam: float = 1.0  # lambda of L = lambda Gamma - U (eq. 6)
+    flip_cost: float = 1.0  # alpha_3 of eq. 8, the cost of a Flip
+    allow_flip: bool = True  # search the Flip branch whenever the robot state offers a flip pose
+    measure: str = "rgb"  # uncertainty measure, one of MEASURES
+    n_candidates: int = field(default_factory=lambda: fast_or(300, 64))  # shell samples per branch
+    k: int = field(default_factory=lambda: fast_or(10, 4))  # diverse candidates refined per branch
+    min_sep_deg: float = 40.0  # their separation, seen from the object
+    shell: tuple[float, float] = (0.8, 1.2)  # candidate radii, times r0
+    score_image_size: int = field(default_factory=lambda: fast_or(20, 12))  # px, square candidate renders
     score_samples: int = field(default_factory=lambda: fast_or(32, 24))  # samples per ray
-    norm_poses: int = field(default_factory=lambda: fast_or(64, 24))
+    norm_poses: int = field(default_factory=lambda: fast_or(64, 24))  # sphere poses of the normaliser
     border_margin: float = 0.04  # share of the image width kept free around the object
-    refine: str = "pattern"  # "pattern", "gradient" or "none"
+    refine: str = "pattern"  # one of REFINEMENTS
     refine_iters: int = field(default_factory=lambda: fast_or(6, 2))  # pattern-search iterations
-    grad_steps: int = 60
-    grad_patience: int = 12
+    grad_steps: int = 60  # gradient refinement (the authors' Adam): at most this many steps,
+    grad_patience: int = 12  # stop after this many without improvement
     grad_lr: float = 3e-3
-    kind: str = "rgb"
-    flip_axis: str = "x"
+
+
+@dataclass
+class GraspConfig:
+    """Grasp generation and scoring for the flip (paper IV-C, eq. 9); the pruning rules of the
+    authors' code are constants of :mod:`actnerf_lite.grasping`."""
+
+    # flip_possible when the best G_s reaches this (1/m): e.g. theta 0.2 with an 8 mm depth
+    # spread. Not calibrated against flip outcomes (every measured best grasp, G_s 75-270, flipped).
+    threshold: float = 100.0
+    image_size: int = field(default_factory=lambda: fast_or(48, 32))  # px, point-cloud renders
+    n_views: int = field(default_factory=lambda: fast_or(12, 8))  # level cameras of the point cloud
+    n_angles: int = field(default_factory=lambda: fast_or(18, 12))  # closing directions over 180 deg
+    n_heights: int = 9  # candidate heights within +-0.2 x the object's height
+    patch_rays: int = 7  # rays per side of a finger patch
+    max_checks: int = 8  # feasibility checks (flip plans) before giving up
+    threads: int | None = None  # torch threads while rendering (None: torch's own choice)
+
+
+@dataclass
+class RecoveryConfig:
+    """Pose re-acquisition after a flip (paper IV-D, Table III). ``RecoveryConfig()`` is the full
+    protocol (Table III); :meth:`loop` a cheaper preset for the active-learning loop."""
+
+    loss: str = "ssd"  # "ssd" (the paper) or "l1crop" (the authors' code)
+    optimisers: tuple[str, ...] = ("nelder-mead", "cobyla", "powell")  # and/or "adam" (from nominal)
+    n_starts: int = field(default_factory=lambda: fast_or(5, 2))  # perturbed starts per scipy optimiser
+    multi: bool = True  # all captures (True) or the first one only
+    max_evals: int = field(default_factory=lambda: fast_or(150, 60))  # loss evaluations per scipy run
+    adam_steps: int = field(default_factory=lambda: fast_or(100, 30))  # the "adam" run (from nominal)
+    polish_steps: int = field(default_factory=lambda: fast_or(60, 20))  # Adam from the best run; 0: off
+    adam_lr: float = 0.1  # Adam's step from the nominal pose, in search units (1 cm, 5 deg)
+    polish_lr: float = 0.05  # ... and in the polish
+    work_image_size: int = 64  # px, captures are block-averaged to at most this
+    max_pixels: int = 256  # seeded subset of each capture's crop used by the searches (0: all)
+    polish_pixels: int = 1024  # ... by the referee loss that ranks the runs and by the polish (0: all)
+    n_samples: int = 32  # samples per ray
+    model: str = "mean-field"  # "mean-field" (one member) or "ensemble" (mean of the members)
+    threads: int | None = None  # torch threads while optimising (None: torch's own choice)
+    seed: int = 0  # perturbed starts and pixel subsets
+    # Recovery.ok when the best loss per image is at most this (SSD per pixel and channel)
+    max_loss: float = 0.02
+
+    @classmethod
+    def loop(cls) -> "RecoveryConfig":
+        """The active-learning loop's preset: Powell from the nominal pose and one perturbed start,
+        then the Adam polish (see ``benchmarks/bench_pose_recovery.py`` for its measured success
+        beside the full protocol)."""
+        return cls(optimisers=("powell",), n_starts=1, max_evals=fast_or(100, 40))
+
+
+@dataclass
+class Table3Config:
+    """Table III (pose re-acquisition success, :func:`actnerf_lite.experiments.table3`): seeded
+    post-flip cases per object, recovered with every optimiser, single- and multi-image."""
+
+    n_cases: int = field(default_factory=lambda: fast_or(30, 3))  # post-flip cases per object
+    seed: int = 0  # the fits (seed + object index), the cases and the recoveries
+    recovery: RecoveryConfig = field(default_factory=lambda: RecoveryConfig(
+        optimisers=("nelder-mead", "cobyla", "powell", "adam")))  # every row of the table

@@ -1,4 +1,5 @@
-"""Reproductions of the paper's tables: a small registry, ``TABLES[name](**options) -> dict``.
+"""Reproductions of the paper's tables: a small registry, ``TABLES[name] = (function, config class,
+help)``; ``function(objects, config, out_dir, progress) -> dict``.
 
 ``python -m actnerf_lite reproduce <name>`` runs one of them (``commands/reproduce.py``). Each table
 function writes ``<name>.md`` and ``<name>.csv`` into ``out_dir`` and returns a summary dict.
@@ -8,30 +9,31 @@ views over the whole sphere, :func:`actnerf_lite.training.fit_object`), then ``n
 post-flip pose errors drawn like the workcell's flips produce them (yaw error uniform in +-15 deg,
 horizontal position error of 2 mm to 1 cm, the object resting on its face), 4 ground-truth
 captures of the object at its true pose from 4 known cameras, and a recovery from the nominal pose
-with every optimiser, single- and multi-image. Success: tight < 2 deg and < 0.5 cm, loose < 5 deg
-and < 1 cm.
+with every optimiser, single- and multi-image (:class:`actnerf_lite.configs.Table3Config`). The
+"Combined" row is the recovery's result: the lowest loss over every run, polished by Adam. Success:
+tight < 2 deg and < 0.5 cm, loose < 5 deg and < 1 cm.
 """
 from __future__ import annotations
 
 import csv
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Callable
 
 import numpy as np
 from scipy.spatial.transform import Rotation
-from tqdm.auto import tqdm
 
 from actnerf_lite import geometry as geo
 from actnerf_lite.cameras import Intrinsics
 from actnerf_lite.config import fast_or
+from actnerf_lite.configs import Table3Config
 from actnerf_lite.objects import OBJECT_NAMES
 from actnerf_lite.pose_recovery import reacquire, torch_threads
+from actnerf_lite.progress import track
 
 TIGHT = (2.0, 0.005)  # degrees, metres
 LOOSE = (5.0, 0.010)
-SCIPY_OPTIMISERS = ("nelder-mead", "cobyla", "powell")
 #: Paper's Table III, (tight %, loose %) per (row, multi-image).
 PAPER_TABLE3: dict[tuple[str, bool], tuple[float, float]] = {
     ("nelder-mead", False): (17.9, 30.8), ("nelder-mead", True): (33.3, 59.0),
@@ -98,36 +100,38 @@ def within(T_est: np.ndarray, T_true: np.ndarray, bound: tuple[float, float]) ->
     return rot < bound[0] and trans < bound[1]
 
 
-def _row_runs(rec, row: str):
-    """The runs that make up one table row of a recovery, and the chosen pose."""
+def _row_result(rec, row: str) -> tuple[np.ndarray, float]:
+    """The pose one table row takes from a recovery, and that row's seconds: an optimiser's best
+    run, or the recovery's own result for "combined" (every run, then the Adam polish)."""
     if row == "combined":
-        runs = [r for r in rec.runs if r.optimiser in SCIPY_OPTIMISERS]
-    else:
-        runs = [r for r in rec.runs if r.optimiser == row]
+        return rec.T_world_obj, rec.seconds
+    runs = [r for r in rec.runs if r.optimiser == row]
     return min(runs, key=lambda r: r.loss).T_world_obj, sum(r.seconds for r in runs)
 
 
-def table3(objects: tuple[str, ...] | None = None, n_cases: int | None = None, out_dir: str | Path = ".",
-           seed: int = 0, fit_seconds: float | None = None, n_starts: int | None = None,
-           max_evals: int | None = None, loss: str = "ssd", progress: bool = True) -> dict:
+def table3(objects: tuple[str, ...] | None = None, config: Table3Config | None = None, out_dir: str | Path = ".",
+           progress: bool = True, fit_seconds: float | None = None) -> dict:
     """Reproduce Table III; writes ``table3.md`` and ``table3.csv`` to ``out_dir``.
 
-    Defaults (real / fast mode): all five objects / cheezit, 30 / 3 cases per object, 5 / 2
-    perturbed starts, 60 / 40 evaluations per scipy run, 40 / 10 s of fitting per object
-    (ground-truth views over the whole sphere), 64 px captures from 4 cameras.
+    ``objects``: default all five (fast mode: cheezit); ``config``: cases per object, seed and the
+    recovery protocol (:class:`Table3Config`). Each object's model is fitted for 40 / 10 s (real /
+    fast) on ground-truth views over the whole sphere; captures are 64 px from 4 cameras.
     """
     from actnerf_lite.training import fit_object
     from actnerf_lite.views import GroundTruthRenderer
 
+    cfg = config if config is not None else Table3Config()
     objects = tuple(objects) if objects else fast_or(OBJECT_NAMES, ("cheezit",))
     for name in objects:
         if name not in OBJECT_NAMES:
             raise ValueError(f"unknown object {name!r}: choose from {', '.join(OBJECT_NAMES)}")
-    n_cases = n_cases if n_cases is not None else fast_or(30, 3)
-    if n_cases < 1:
-        raise ValueError(f"n_cases must be >= 1, got {n_cases}")
-    n_starts = n_starts if n_starts is not None else fast_or(5, 2)
-    max_evals = max_evals or fast_or(60, 40)
+    if cfg.n_cases < 1:
+        raise ValueError(f"n_cases must be >= 1, got {cfg.n_cases}")
+    rows_needed = set(TABLE_ROWS) - {"combined"}
+    if not rows_needed <= set(cfg.recovery.optimisers):
+        raise ValueError(f"Table III needs every optimiser: the recovery config runs {cfg.recovery.optimisers}, "
+                         f"add {sorted(rows_needed - set(cfg.recovery.optimisers))}")
+    seed = cfg.seed
     fit_seconds = fit_seconds or fast_or(40.0, 10.0)
     t_start = time.perf_counter()
     hits = {(row, multi, b): 0 for row in TABLE_ROWS for multi in (False, True) for b in ("tight", "loose")}
@@ -142,16 +146,15 @@ def table3(objects: tuple[str, ...] | None = None, n_cases: int | None = None, o
                              progress=False)
         run.renderer.close()
         renderer = GroundTruthRenderer(run.obj, CAPTURE_INTR)
-        cases = post_flip_cases(run.obj, n_cases, seed + 1000 * k)
+        cases = post_flip_cases(run.obj, cfg.n_cases, seed + 1000 * k)
         ok_obj = 0
-        for ci, case in enumerate(tqdm(cases, desc=f"table3 {name}", disable=not progress)):
+        for ci, case in enumerate(track(cases, desc=f"table3 {name}", enabled=progress)):
             caps = render_captures(renderer, case.T_true, case.T_world_cams)
             for multi in (False, True):
-                rec = reacquire(run.ensemble, caps, CAPTURE_INTR, case.T_nominal, loss=loss,
-                                optimisers=SCIPY_OPTIMISERS + ("adam",), n_starts=n_starts, multi=multi,
-                                seed=seed + ci, max_evals=max_evals, adam_steps=fast_or(60, 20))
+                rec = reacquire(run.ensemble, caps, CAPTURE_INTR, case.T_nominal,
+                                replace(cfg.recovery, multi=multi, seed=seed + ci))
                 for row in TABLE_ROWS:
-                    T, s = _row_runs(rec, row)
+                    T, s = _row_result(rec, row)
                     secs[(row, multi)].append(s)
                     hits[(row, multi, "tight")] += within(T, case.T_true, TIGHT)
                     hits[(row, multi, "loose")] += within(T, case.T_true, LOOSE)
@@ -164,7 +167,7 @@ def table3(objects: tuple[str, ...] | None = None, n_cases: int | None = None, o
         # written after every object, so that a long run leaves a table even when stopped early
         rows = _table3_rows(hits, secs, total)
         done = objects[:oi + 1]
-        note = _table3_note(done, total, n_starts, max_evals, time.perf_counter() - t_start, loss)
+        note = _table3_note(done, total, cfg.recovery, time.perf_counter() - t_start)
         note += " Combined multi-image tight per object: " + ", ".join(
             f"{k} {v['combined_multi_tight_pct']:.0f} %" for k, v in per_object.items()) + "."
         if len(done) < len(objects):
@@ -193,11 +196,12 @@ def _table3_rows(hits: dict, secs: dict, total: int) -> list[dict]:
     return rows
 
 
-def _table3_note(objects, total, n_starts, max_evals, seconds, loss) -> str:
+def _table3_note(objects, total, rc, seconds) -> str:
     return (f"Pose re-acquisition success (Table III). Objects: {', '.join(objects)}; {total} post-flip "
-            f"poses (yaw error up to 15 deg, position 2-10 mm); loss {loss}; each scipy optimiser from the "
-            f"nominal pose and {n_starts} perturbed starts, {max_evals} evaluations per run; Adam from the "
-            f"nominal pose. Tight: < 2 deg and < 0.5 cm; loose: < 5 deg and < 1 cm. "
+            f"poses (yaw error up to 15 deg, position 2-10 mm); loss {rc.loss}; each scipy optimiser from the "
+            f"nominal pose and {rc.n_starts} perturbed starts, {rc.max_evals} evaluations per run; Adam from the "
+            f"nominal pose ({rc.adam_steps} steps); Combined: the lowest loss over every run, then "
+            f"{rc.polish_steps} Adam steps from it. Tight: < 2 deg and < 0.5 cm; loose: < 5 deg and < 1 cm. "
             f"Seconds per recovery: wall time of that row's runs, 2 CPU cores. Total {seconds:.0f} s.")
 
 
@@ -221,7 +225,9 @@ def write_table(rows: list[dict], out_dir: Path, name: str, note: str = "") -> t
     return md_path, csv_path
 
 
-#: Registry used by ``python -m actnerf_lite reproduce``: name -> (function, one-line help).
-TABLES: dict[str, tuple[Callable[..., dict], str]] = {
-    "table3": (table3, "pose re-acquisition success per optimiser, single vs multi-image (Table III)"),
+#: Registry used by ``python -m actnerf_lite reproduce``: name -> (function, its config class).
+#: (The one-line help of each lives in ``commands/reproduce.py``, which must not import this module
+#: for ``--help``.)
+TABLES: dict[str, tuple[Callable[..., dict], type]] = {
+    "table3": (table3, Table3Config),
 }

@@ -2,11 +2,14 @@
 
 The paper feeds a depth image of the partial NeRF to AnyGrasp (a closed SDK) and prunes and scores
 its candidates. This module replaces AnyGrasp by an open generator of the one grasp family the
-workcell executes (``shared/reference/simulation.md``): a lateral, horizontal parallel-jaw grasp
+workcell executes: a lateral, horizontal parallel-jaw grasp
 whose hand reaches over and comes in horizontally along the approach axis ``a``, fingers closing
-along the horizontal axis ``c`` (``a = z x c``), pads ``depth`` inside the near face.
+along the horizontal axis ``c`` (``a = z x c``), pads ``depth`` inside the near face (the
+workcell's flip planner, :mod:`actnerf_lite.sim.flip`).
 
 Pipeline of :func:`best_grasp`:
+
+Settings: :class:`actnerf_lite.configs.GraspConfig`.
 
 1. **Point cloud**: render mean depth and opacity of the ensemble from ``n_views`` horizontal
    cameras around the object at the reference height; back-project pixels with opacity > 0.5
@@ -24,7 +27,8 @@ Pipeline of :func:`best_grasp`:
    reference height, ``O < 0.4``, ``theta > 0.7`` rad, wider than the 8 cm opening minus 5 mm.
 5. **Score** ``G_s = (1 - theta) / U_d``; ``flip_possible = best G_s >= threshold``.
 6. Optionally (``feasible=workcell_check(wc)``) the best is the highest-scored grasp the flip
-   planner can execute at the current placement (pruned otherwise, reason "reach").
+   planner can execute at the current placement (pruned otherwise, reason "reach"); its flip plan
+   is ``GraspResult.plan``.
 
 Departure: the reference height is mid-height, raised where the hand (pad centre at least 5 cm
 above the table, ``flip.MIN_GRASP_HEIGHT_M``) cannot go that low (the short Rubik's cube).
@@ -40,7 +44,7 @@ from scipy.spatial import cKDTree
 
 from actnerf_lite import geometry as geo
 from actnerf_lite.cameras import Intrinsics, rays_from_poses
-from actnerf_lite.config import fast_or
+from actnerf_lite.configs import GraspConfig
 from actnerf_lite.pose_recovery import torch_threads
 
 #: Pruning rules of the authors' code.
@@ -54,9 +58,6 @@ MIN_WIDTH_M = 0.01  # narrower contacts mean the patches did not find two faces
 #: Pad centre at least this far above the table (the flip planner's limit) and this deep in the face.
 MIN_GRASP_HEIGHT_M = 0.05
 PAD_DEPTH_M = 0.025
-#: Default score threshold for ``flip_possible`` (1/m): e.g. theta 0.2 with an 8 mm depth spread.
-#: Not calibrated against flip outcomes (every measured best grasp, G_s 75-270, flipped).
-DEFAULT_THRESHOLD = 100.0
 _U_D_FLOOR_M = 1e-4  # keeps G_s finite for a perfectly agreeing ensemble
 
 
@@ -103,7 +104,10 @@ class GraspCandidate:
 
 @dataclass
 class GraspResult:
-    """Output of :func:`best_grasp`."""
+    """Output of :func:`best_grasp`: ``best`` (None when every candidate was pruned) and
+    ``flip_possible`` (``best`` scores at least ``threshold``); after a feasibility check
+    (:func:`choose_feasible`), ``plan`` is the check's answer for ``best`` (the workcell's
+    ``FlipPlan``, whose intended post-flip pose is what the planner's flip branch needs)."""
 
     best: GraspCandidate | None
     candidates: list[GraspCandidate]  # kept after pruning, best score first
@@ -114,6 +118,17 @@ class GraspResult:
     z_ref: float = 0.0
     height: float = 0.0
     prune_counts: dict[str, int] = field(default_factory=dict)
+    config: GraspConfig = field(default_factory=GraspConfig)
+    plan: Any = None
+
+
+@dataclass
+class FeasibilityCheck:
+    """A feasibility verdict with the kit's result convention (the workcell's ``FlipPlan`` has the
+    same ``ok`` / ``reason``): ``reason`` is "ok" or why the grasp cannot be executed."""
+
+    ok: bool
+    reason: str
 
 
 def grasp_score(theta: np.ndarray | float, u_d: np.ndarray | float) -> np.ndarray:
@@ -129,11 +144,10 @@ def horizontal_cameras(ensemble, z: float, n_views: int, fovy_deg: float = 45.0)
     return geo.look_at(eyes, np.array([0.0, 0.0, z]))
 
 
-def model_point_cloud(ensemble, z: float = 0.0, intr: Intrinsics | None = None,
-                      n_views: int | None = None, min_opacity: float = 0.5, k: int = 12) -> PointCloud:
-    """Back-project the ensemble's mean depth from horizontal views into an object-frame cloud."""
-    intr = intr or Intrinsics(fast_or(48, 32), fast_or(48, 32), 45.0)
-    n_views = n_views or fast_or(12, 8)
+def model_point_cloud(ensemble, z: float, intr: Intrinsics, n_views: int, min_opacity: float = 0.5,
+                      k: int = 12) -> PointCloud:
+    """Back-project the ensemble's mean depth from ``n_views`` horizontal views at height ``z``
+    into an object-frame cloud (normals by PCA over ``k`` neighbours)."""
     poses = horizontal_cameras(ensemble, z, n_views, intr.fovy_deg)
     out = ensemble.render(poses, intr)
     o, d = rays_from_poses(poses, intr)
@@ -155,8 +169,8 @@ def model_point_cloud(ensemble, z: float = 0.0, intr: Intrinsics | None = None,
     return PointCloud(pts.astype(float), normals, var, opac[keep], poses)
 
 
-def generate_candidates(cloud: PointCloud, z_ref: float, height: float, n_angles: int | None = None,
-                        n_heights: int = 9, depth: float = PAD_DEPTH_M, slab_m: float = 0.01) -> list[GraspCandidate]:
+def generate_candidates(cloud: PointCloud, z_ref: float, height: float, n_angles: int, n_heights: int,
+                        depth: float = PAD_DEPTH_M, slab_m: float = 0.01) -> list[GraspCandidate]:
     """Lateral candidates: closing directions (``n_angles`` over 180 deg) x approach sides x heights.
 
     For each, the near face along the approach axis is the cloud's extreme point in a horizontal
@@ -164,7 +178,6 @@ def generate_candidates(cloud: PointCloud, z_ref: float, height: float, n_angles
     ``z_ref`` (so that the height rule has something to prune). Contacts, width, theta and the
     patch measures come from :func:`measure_patches`.
     """
-    n_angles = n_angles or fast_or(18, 12)
     pts = cloud.points
     out: list[GraspCandidate] = []
     for phi in np.arange(n_angles) * np.pi / n_angles:
@@ -201,7 +214,7 @@ def _patch_plane_angle(points: np.ndarray, toward: np.ndarray) -> float:
 
 @torch.no_grad()
 def measure_patches(ensemble, candidates: list[GraspCandidate], patch_half: float = PATCH_HALF_M,
-                    n_side: int = 7) -> None:
+                    n_side: int = GraspConfig.patch_rays) -> None:
     """Measure each candidate from the members' renders of its two finger patches.
 
     A patch is ``n_side x n_side`` parallel rays over +-``patch_half`` (along the approach axis
@@ -282,74 +295,83 @@ def reference_height(mid: float, height: float) -> float:
     return max(mid, mid - height / 2 + MIN_GRASP_HEIGHT_M)
 
 
-def workcell_check(workcell) -> Callable[[Any], str]:
-    """A feasibility test for :func:`best_grasp`: plans (without executing) the flip of a
-    ``flip.Grasp`` at the workcell's believed object pose; returns "" or why it cannot be done."""
+def workcell_check(workcell) -> Callable[[Any], Any]:
+    """A feasibility test for :func:`best_grasp` / :func:`choose_feasible`: plans (without
+    executing) the flip of a ``flip.Grasp`` at the workcell's believed object pose and returns the
+    plan (``ok`` / ``reason``; when ok, ``T_world_obj_intended`` is the post-flip pose)."""
     from actnerf_lite.sim.flip import FlipPlanner
 
     planner = FlipPlanner(workcell)
 
-    def check(grasp) -> str:
+    def check(grasp):
         plan = planner.plan(grasp)
-        return plan if isinstance(plan, str) else ""
+        if isinstance(plan, str):  # a flip planner that answers failures with the reason alone
+            return FeasibilityCheck(False, plan)
+        if not hasattr(plan, "ok"):  # ... and success with the bare plan
+            plan.ok, plan.reason = True, "ok"
+        return plan
 
     return check
 
 
-def choose_feasible(result: GraspResult, feasible: Callable[[Any], str], max_checks: int = 8) -> GraspResult:
+def choose_feasible(result: GraspResult, feasible: Callable[[Any], Any], max_checks: int | None = None) -> GraspResult:
     """Re-pick ``result.best`` as the highest-scored candidate that ``feasible`` accepts (it gets
-    the workcell ``Grasp``; "" means yes). Rejected candidates move to ``pruned`` with the reason
-    ``"reach: ..."``; at most ``max_checks`` are tried. Returns a new :class:`GraspResult`."""
+    the workcell ``Grasp`` and answers with ``ok`` / ``reason``, e.g. a ``FlipPlan``). Rejected
+    candidates move to ``pruned`` with the reason ``"reach: ..."``; at most ``max_checks`` (default
+    ``result.config.max_checks``) are tried. Returns a new :class:`GraspResult` whose ``plan`` is
+    the accepted answer (None when none was accepted)."""
+    max_checks = result.config.max_checks if max_checks is None else max_checks
     kept, pruned = list(result.candidates), list(result.pruned)
-    best = None
+    best, plan = None, None
     for cand in list(kept[:max_checks]):
-        why = feasible(cand.to_sim_grasp())
-        if not why:
-            best = cand
+        answer = feasible(cand.to_sim_grasp())
+        if answer.ok:
+            best, plan = cand, answer
             break
         kept.remove(cand)
-        pruned.append((cand, f"reach: {why}"))
+        pruned.append((cand, f"reach: {answer.reason}"))
     counts = dict(result.prune_counts)
     counts["reach"] = len(pruned) - len(result.pruned)
-    return replace(result, best=best, candidates=kept, pruned=pruned, prune_counts=counts,
+    return replace(result, best=best, candidates=kept, pruned=pruned, prune_counts=counts, plan=plan,
                    flip_possible=bool(best is not None and best.score >= result.threshold))
 
 
-def best_grasp(ensemble, obj_height: float | None = None, intr: Intrinsics | None = None,
-               threshold: float = DEFAULT_THRESHOLD, n_views: int | None = None,
-               n_angles: int | None = None, threads: int | None = 1,
-               feasible: Callable[[Any], str] | None = None) -> GraspResult:
+def best_grasp(ensemble, config: GraspConfig | None = None, obj_height: float | None = None,
+               feasible: Callable[[Any], Any] | None = None) -> GraspResult:
     """Generate, measure, prune and score lateral grasps on a (partial) ensemble.
 
     Args:
         ensemble: a :class:`~actnerf_lite.ensemble.NerfEnsemble` (object frame, z up).
+        config: sizes, threshold and threads (None: :class:`GraspConfig` defaults).
         obj_height: the object's height if known (mid-height is then z = 0, the bbox centre);
             None estimates mid-height and height from the model's point cloud.
-        intr: camera of the point-cloud renders (default 48 px, fast 32).
-        threshold: ``flip_possible`` when the best ``G_s`` reaches it.
-        threads: torch threads while rendering (restored after; see ``pose_recovery.reacquire``).
         feasible: optional executability test (e.g. :func:`workcell_check`), see
             :func:`choose_feasible`: the best grasp is then the best one the robot can execute.
     """
+    cfg = config if config is not None else GraspConfig()
     if obj_height is not None and not (np.isfinite(obj_height) and obj_height > 0):
         raise ValueError(f"obj_height must be a positive number of metres or None, got {obj_height}")
-    if not np.isfinite(threshold):
-        raise ValueError(f"threshold must be finite, got {threshold}")
-    with torch_threads(threads):
+    if not np.isfinite(cfg.threshold):
+        raise ValueError(f"GraspConfig.threshold must be finite, got {cfg.threshold}")
+    for name in ("image_size", "n_views", "n_angles", "n_heights", "patch_rays"):
+        if getattr(cfg, name) < 1:
+            raise ValueError(f"GraspConfig.{name} must be >= 1, got {getattr(cfg, name)}")
+    intr = Intrinsics(cfg.image_size, cfg.image_size, 45.0)
+    with torch_threads(cfg.threads):
         if obj_height is None:
-            mid, height = model_point_cloud(ensemble, 0.0, intr, n_views).height_estimate()
+            mid, height = model_point_cloud(ensemble, 0.0, intr, cfg.n_views).height_estimate()
         else:
             mid, height = 0.0, float(obj_height)
         z_ref = reference_height(mid, height)
-        cloud = model_point_cloud(ensemble, z_ref, intr, n_views)
-        cands = generate_candidates(cloud, z_ref, height, n_angles)
-        measure_patches(ensemble, cands)
+        cloud = model_point_cloud(ensemble, z_ref, intr, cfg.n_views)
+        cands = generate_candidates(cloud, z_ref, height, cfg.n_angles, cfg.n_heights)
+        measure_patches(ensemble, cands, n_side=cfg.patch_rays)
     kept, pruned = prune(cands, height)
     counts: dict[str, int] = {}
     for _, why in pruned:
         key = why.split(":")[0].split(" ")[0]
         counts[key] = counts.get(key, 0) + 1
     best = kept[0] if kept else None
-    result = GraspResult(best, kept, pruned, bool(best is not None and best.score >= threshold),
-                         threshold, cloud, z_ref, height, counts)
+    result = GraspResult(best, kept, pruned, bool(best is not None and best.score >= cfg.threshold),
+                         cfg.threshold, cloud, z_ref, height, counts, cfg)
     return choose_feasible(result, feasible) if feasible is not None else result

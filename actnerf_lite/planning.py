@@ -2,15 +2,20 @@
 
 * ``Gamma`` (eq. 8) for a Move, measured from the current camera of the arm on the candidate's side
   of the table: ``alpha_1 (1 - <q1, q2>^2) + alpha_2 ||r1 - r2||`` with the authors' alpha
-  (:func:`move_cost`); a Flip adds ``alpha_3`` (:data:`FLIP_COST`).
-* ``U`` is the ensemble's RGB uncertainty of the pose (eq. 5), divided by the model's mean over
-  poses on a sphere (:func:`actnerf_lite.uncertainty.normaliser`), scored at low resolution.
-* Bi-level search (:func:`plan_branch`): ``n`` camera positions in the shell 0.8 r0..1.2 r0
+  (:func:`move_cost`); a Flip adds ``alpha_3`` (``PlannerConfig.flip_cost``).
+* ``U`` is the ensemble's uncertainty of the pose (eq. 5; RGB variance by default), divided by the
+  model's mean over poses on a sphere (:func:`actnerf_lite.uncertainty.normaliser`), scored at low
+  resolution.
+* Bi-level search (:func:`search_branch`): ``n`` camera positions in the shell 0.8 r0..1.2 r0
   around the object looking at its centre; drop those no arm reaches and those that put the
   object near the image border; keep a sparse, diverse top-k (>= 40 degrees apart seen from the
   object) ranked by loss; refine each locally; the lowest loss wins.
-* Flip branch: the same world poses seen by an object turned over about a horizontal axis through
-  its centre, plus ``alpha_3``; considered only when flipping is allowed and possible.
+* Flip branch: the same search around the object as it will lie after the flip that would be
+  executed: ``RobotState.flip_pose``, the believed post-flip object pose of the chosen grasp (the
+  flip planner's intended pose; the paper's "object frame rotated 180 degrees about a horizontal
+  axis through its centre" is the special case of a grasp at the centre). Candidates are sampled
+  around the post-flip centre, scored in the post-flip object frame, and pay ``alpha_3``.
+  Searched only when the configuration allows flips and the state offers a flip pose.
 
 Local refinement (:func:`refine_pattern`, the default) is a derivative-free compass search on a
 5-DoF look-at parametrisation (azimuth, elevation and distance of the eye, and a 2-D shift of the
@@ -18,13 +23,16 @@ gaze target). :func:`refine_gradient` is the authors' variant (Adam on a 6-DoF p
 through the differentiable renderer); ``benchmarks/bench_planner.py`` measures both, and the
 default is the one that lowered the loss more often.
 
-Everything here is numpy/torch only: the robot enters through :class:`RobotState` (a
-reachability function and the arms' camera poses), so the planner runs without MuJoCo.
+Every :class:`Action` carries best-first fallbacks (``alternatives_obj``) for when the chosen pose
+turns out unreachable. The planner touches the model only through ``render`` / ``render_rays``
+(so any learner with those works) and the robot only through :class:`RobotState` (a reachability
+function and the arms' camera poses), so it runs without MuJoCo.
 """
 from __future__ import annotations
 
+import inspect
 import time
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, field
 from typing import Callable
 
 import numpy as np
@@ -32,24 +40,27 @@ import torch
 from scipy.spatial.transform import Rotation
 
 from actnerf_lite import uncertainty as unc
-from actnerf_lite.cameras import Intrinsics, project_points, rays_from_pose_tensor
-from actnerf_lite.configs import PlannerConfig
+from actnerf_lite.cameras import Intrinsics, rays_from_pose_tensor, rays_from_poses
+from actnerf_lite.configs import REFINEMENTS, PlannerConfig
 from actnerf_lite.geometry import (
     angle_between_deg,
     check_finite_pose,
-    flip_transform,
+    fibonacci_sphere,
     invert,
     look_at,
     quat_distance,
     quat_wxyz_from_matrix,
     sample_shell,
 )
+from actnerf_lite.lie import pose_increment
+
+__all__ = ["ALPHA_1", "ALPHA_2", "MIN_SHELL_RADIUS", "Action", "BranchResult", "PlannerConfig", "RobotState",
+           "in_frame", "move_cost", "move_costs", "next_action", "object_points", "sample_candidates",
+           "search_branch", "shell_radius"]
 
 #: Eq. (8) weights as in the authors' code: Gamma = 0.5 (q_dist + 7 t_dist) / 8.
 ALPHA_1: float = 0.0625
 ALPHA_2: float = 0.4375
-#: alpha_3, the cost of a Flip.
-FLIP_COST: float = 1.0
 #: Smallest shell radius r0 (metres).
 MIN_SHELL_RADIUS: float = 0.35
 
@@ -73,37 +84,41 @@ def move_cost(T_from_cam: np.ndarray, T_to_cam: np.ndarray, alpha_1: float = ALP
 # ---------------------------------------------------------------------------------- robot
 @dataclass
 class RobotState:
-    """What the planner needs to know about the robot.
+    """What the planner needs to know about the robot (believed quantities only).
 
     ``T_world_obj``: the believed object pose; ``arm_cameras``: each arm's current camera-to-world
     pose; ``reachable``: camera-to-world poses (N, 4, 4) -> bool (N,) (some arm reaches it);
     ``arm_bases``: each arm's base position (decides the arm on a pose's side of the table; None:
-    the arm whose camera is nearest); ``flip_possible``: a grasp passed the threshold;
-    ``verify``: an optional exact check of one pose (4, 4) -> bool (e.g. IK), applied to a
-    branch's refined candidates best first, when ``reachable`` is a fast approximation.
+    the arm whose camera is nearest); ``verify``: an optional exact check of one pose (4, 4) ->
+    bool (e.g. IK), applied to a branch's refined candidates best first, when ``reachable`` is a
+    fast approximation; ``flip_pose``: the believed ``T_world_obj`` after the flip of the grasp a
+    flip would execute (None: no flip is possible now).
     """
 
     T_world_obj: np.ndarray
     arm_cameras: dict[str, np.ndarray]
     reachable: Callable[[np.ndarray], np.ndarray]
     arm_bases: dict[str, np.ndarray] | None = None
-    flip_possible: bool = False
     verify: Callable[[np.ndarray], bool] | None = None
+    flip_pose: np.ndarray | None = None
 
     def __post_init__(self) -> None:
-        self.T_world_obj = check_finite_pose(self.T_world_obj, "T_world_obj").copy()
+        self.T_world_obj = _rigid(self.T_world_obj, "T_world_obj")
+        if self.flip_pose is not None:
+            self.flip_pose = _rigid(self.flip_pose, "flip_pose")
         if not self.arm_cameras:
             raise ValueError("RobotState needs the camera pose of at least one arm")
         self.arm_cameras = {a: check_finite_pose(T, f"camera of arm {a!r}").copy()
                             for a, T in self.arm_cameras.items()}
 
     @classmethod
-    def from_workcell(cls, workcell, flip_possible: bool = False, reach_budget_s: float = 0.0) -> "RobotState":
+    def from_workcell(cls, workcell, flip_pose: np.ndarray | None = None, max_ik: int = 0) -> "RobotState":
         """The state of a :class:`actnerf_lite.sim.workcell.Workcell` (believed poses only).
 
-        Bulk queries use the workcell's reachability map (``reach_budget_s`` seconds of IK per
-        query for poses the map cannot settle; 0, the default, keeps the planner deterministic
-        and fast); the chosen pose of each branch is then verified by IK with either arm.
+        Bulk queries use the workcell's reachability map (``max_ik`` IK solves per query for poses
+        the map cannot settle; 0, the default, keeps the planner deterministic and fast); the
+        chosen pose of each branch is then verified by IK with either arm. ``flip_pose``: see the
+        class docstring (the loop computes it from the grasp it would flip).
         """
         from actnerf_lite.sim.workcell import ARM_NAMES
 
@@ -112,9 +127,9 @@ class RobotState:
 
         return cls(T_world_obj=workcell.believed_object_pose,
                    arm_cameras={a: workcell.camera_pose(a) for a in ARM_NAMES},
-                   reachable=lambda P: np.asarray(workcell.reachable(P, budget_s=reach_budget_s), bool),
+                   reachable=_workcell_reachable(workcell, max_ik),
                    arm_bases={a: workcell.layout.base_pose(a)[:3, 3] for a in ARM_NAMES},
-                   flip_possible=flip_possible, verify=verify)
+                   verify=verify, flip_pose=flip_pose)
 
     @property
     def arms(self) -> list[str]:
@@ -137,6 +152,27 @@ class RobotState:
         return ok
 
 
+def _rigid(T: np.ndarray, what: str) -> np.ndarray:
+    """A finite 4x4 rigid pose (copy), else ``ValueError``."""
+    T = check_finite_pose(T, what)
+    if T.shape != (4, 4):
+        raise ValueError(f"{what} must be one 4x4 pose, got shape {T.shape}")
+    R = T[:3, :3]
+    if not (np.allclose(R.T @ R, np.eye(3), atol=1e-6) and np.linalg.det(R) > 0):
+        raise ValueError(f"{what} is not a rigid pose (its rotation block is not a rotation matrix)")
+    return T.copy()
+
+
+def _workcell_reachable(workcell, max_ik: int) -> Callable[[np.ndarray], np.ndarray]:
+    """The workcell's bulk reachability query with an IK count budget (older workcells took an IK
+    time budget ``budget_s`` instead: 0 seconds there, the deterministic map only)."""
+    if "max_ik" in inspect.signature(workcell.reachable).parameters:
+        return lambda P: np.asarray(workcell.reachable(P, max_ik=max_ik), bool)
+    if max_ik:
+        raise ValueError("this workcell's reachable() has no IK count budget (max_ik); use max_ik=0")
+    return lambda P: np.asarray(workcell.reachable(P, budget_s=0.0), bool)
+
+
 def shell_radius(dataset=None, minimum: float = MIN_SHELL_RADIUS) -> float:
     """r0 = max(mean camera-object distance of the dataset's views, ``minimum``)."""
     if dataset is None:
@@ -147,11 +183,10 @@ def shell_radius(dataset=None, minimum: float = MIN_SHELL_RADIUS) -> float:
     return max(float(np.linalg.norm(dataset.poses[:, :3, 3], axis=1).mean()), minimum)
 
 
-# ---------------------------------------------------------------------------------- settings
 # ---------------------------------------------------------------------------------- results
 @dataclass
 class BranchResult:
-    """One branch's search ("move": no flip; "flip": the object turned over first)."""
+    """One branch's search ("move": the object stays; "flip": the object at the post-flip pose)."""
 
     name: str
     T_obj_cam: np.ndarray
@@ -161,6 +196,7 @@ class BranchResult:
     Gamma: float
     L: float
     counts: dict[str, int]
+    T_world_obj: np.ndarray  # the object pose this branch sees the world through
     candidates_obj: np.ndarray  # (S, 4, 4) scored candidates, object frame of this branch
     candidates_world: np.ndarray  # (S, 4, 4)
     values: np.ndarray  # (S,) normalised uncertainty
@@ -170,16 +206,21 @@ class BranchResult:
     refined_losses: np.ndarray  # (k,) after
     traces: list[list[float]]  # best loss after each refinement iteration, per diverse candidate
     refined_world: np.ndarray  # (k, 4, 4)
+    alternatives_obj: np.ndarray  # (K, 4, 4) fallbacks, best first (see Action)
+    alternatives_world: np.ndarray  # (K, 4, 4)
 
 
 @dataclass
 class Action:
-    """The chosen action and its breakdown (for display and logs).
+    """The chosen action and its breakdown (for display, logs and the loop).
 
-    ``T_obj_cam`` is the chosen camera pose in the object's own frame (after the flip, for a
-    flip: what the dataset will store), ``T_world_cam`` the pose the arm moves to;
-    ``below_centre``: the camera is below the object's centre in the object's frame (it sees the
-    part of the object top views never see).
+    ``kind``: "move" or "flip". ``T_obj_cam`` is the chosen camera pose in the object's frame
+    AFTER the action (after the flip, for a flip: what the dataset will store), ``T_world_cam`` the
+    pose the arm moves to; ``below_centre``: the camera is below the object's centre in that frame
+    (it sees what top views never see). ``T_world_obj_after``: the believed object pose after a
+    flip (None for a move). ``alternatives_obj`` (K, 4, 4): fallback camera poses in the same frame
+    as ``T_obj_cam``, best first (the loop tries them when the chosen pose turns out unreachable);
+    ``alternatives_world`` the same poses in the world.
     """
 
     kind: str
@@ -195,7 +236,9 @@ class Action:
     lam: float = 1.0
     normaliser: float = float("nan")
     r0: float = float("nan")
-    T_world_obj_after: np.ndarray | None = None  # nominal object pose after a flip
+    T_world_obj_after: np.ndarray | None = None
+    alternatives_obj: np.ndarray = field(default_factory=lambda: np.zeros((0, 4, 4)))
+    alternatives_world: np.ndarray = field(default_factory=lambda: np.zeros((0, 4, 4)))
     branches: dict[str, BranchResult] = field(default_factory=dict)
     notes: list[str] = field(default_factory=list)
 
@@ -215,7 +258,7 @@ class Action:
         """A flat, JSON-friendly summary."""
         out = {"kind": self.kind, "arm": self.arm, "below_centre": bool(self.below_centre),
                "U": self.U, "Gamma": self.Gamma, "L": self.L, "seconds": self.seconds,
-               "lam": self.lam, "r0": self.r0,
+               "lam": self.lam, "r0": self.r0, "alternatives": len(self.alternatives_obj),
                "camera_obj_xyz": np.round(self.T_obj_cam[:3, 3], 4).tolist(),
                "camera_world_xyz": np.round(self.T_world_cam[:3, 3], 4).tolist()}
         for name, b in self.branches.items():
@@ -227,40 +270,54 @@ class Action:
 
 # ---------------------------------------------------------------------------------- pieces
 def sample_candidates(state: RobotState, r0: float, n: int, rng: np.random.Generator,
-                      shell: tuple[float, float] = (0.8, 1.2)) -> np.ndarray:
-    """``n`` camera-to-world poses in the shell ``shell[0] r0 .. shell[1] r0`` around the object's
-    centre (uniform directions and volume), each looking at the centre, (n, 4, 4)."""
+                      shell: tuple[float, float] = PlannerConfig.shell,
+                      centre: np.ndarray | None = None) -> np.ndarray:
+    """``n`` camera-to-world poses in the shell ``shell[0] r0 .. shell[1] r0`` around ``centre``
+    (default: the believed object's centre), uniform in direction and volume, each looking at the
+    centre, (n, 4, 4)."""
     if n < 1:
         raise ValueError(f"n_candidates must be >= 1, got {n}")
-    c = state.T_world_obj[:3, 3]
+    c = state.T_world_obj[:3, 3] if centre is None else np.asarray(centre, float)
     eyes = sample_shell(n, shell[0] * r0, shell[1] * r0, rng, center=c)
     return look_at(eyes, c)
 
 
-def object_points(ensemble, max_points: int = 400, min_alpha: float = 0.2) -> np.ndarray:
-    """Object-frame points where the ensemble-mean density makes a voxel at least ``min_alpha``
-    opaque (the model's idea of the object's extent), at most ``max_points`` of them (P, 3)."""
-    f = ensemble.field
-    sig = f.density_grid_all().mean(-1)  # (R, R, R) indexed z, y, x
-    voxel = 2.0 * f.half_size / (f.resolution - 1)
-    idx = torch.nonzero(1.0 - torch.exp(-sig * voxel) >= min_alpha).numpy()
-    if len(idx) == 0:
+@torch.no_grad()
+def object_points(ensemble, max_points: int = 400, image_size: int = 24, n_views: int = 14) -> np.ndarray:
+    """Object-frame surface points of the model (its idea of the object's extent), at most
+    ``max_points`` of them (P, 3): the mean-depth surface (mean opacity > 0.5) seen from
+    ``n_views`` cameras spread on a sphere framing the model's cube. Uses only ``render``; the
+    object's centre (1, 3) when the model renders nothing."""
+    radius = unc.default_radius(ensemble)
+    poses = look_at(fibonacci_sphere(n_views, radius))
+    fovy = 2.0 * np.degrees(np.arcsin(min(0.99, np.sqrt(3.0) * ensemble.half_size / radius)))
+    intr = Intrinsics(image_size, image_size, fovy)
+    r = ensemble.render(poses, intr)
+    opacity = r.opacity.mean(0).cpu().numpy()
+    depth = r.depth.mean(0).cpu().numpy()
+    keep = opacity > 0.5
+    if not keep.any():
         return np.zeros((1, 3))
-    if len(idx) > max_points:
-        idx = idx[np.linspace(0, len(idx) - 1, max_points).astype(int)]
-    return (idx[:, ::-1] / (f.resolution - 1) * 2.0 - 1.0) * f.half_size
+    o, d = rays_from_poses(poses, intr)
+    pts = o.numpy()[keep] + d.numpy()[keep] * (depth[keep] / opacity[keep])[:, None]
+    if len(pts) > max_points:
+        pts = pts[np.linspace(0, len(pts) - 1, max_points).astype(int)]
+    return pts.astype(float)
 
 
 def in_frame(T_obj_cam: np.ndarray, points_obj: np.ndarray, intr: Intrinsics, margin: float) -> np.ndarray:
     """Whether every object point projects inside the image with ``margin`` (share of the width)
     to spare, for each camera-to-object pose (N, 4, 4)."""
+    T = invert(np.asarray(T_obj_cam, float).reshape(-1, 4, 4))  # object -> camera
+    p = np.einsum("nij,pj->npi", T[:, :3, :3], np.asarray(points_obj, float)) + T[:, None, :3, 3]
+    z = -p[..., 2]
+    front = (z > 1e-6).all(1)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        u = intr.focal * p[..., 0] / z + intr.width / 2
+        v = -intr.focal * p[..., 1] / z + intr.height / 2
     m = margin * intr.width
-    out = np.zeros(len(T_obj_cam), bool)
-    for i, T in enumerate(T_obj_cam):
-        uv = project_points(points_obj, T, intr)
-        out[i] = (np.isfinite(uv).all() and uv[:, 0].min() >= m and uv[:, 0].max() <= intr.width - m
-                  and uv[:, 1].min() >= m and uv[:, 1].max() <= intr.height - m)
-    return out
+    return (front & (u.min(1) >= m) & (u.max(1) <= intr.width - m)
+            & (v.min(1) >= m) & (v.max(1) <= intr.height - m))
 
 
 def diverse_top_k(directions: np.ndarray, order: np.ndarray, k: int, min_sep_deg: float) -> np.ndarray:
@@ -278,24 +335,28 @@ def diverse_top_k(directions: np.ndarray, order: np.ndarray, k: int, min_sep_deg
 class BranchObjective:
     """The loss ``lambda Gamma - U / norm`` of camera-to-world poses for one branch.
 
-    ``G_obj`` maps the believed object frame to the branch's object frame (identity for Move,
-    the inverse flip for Flip); ``extra_cost`` is added to Gamma (alpha_3 for Flip).
+    ``T_world_obj`` is the object pose the branch sees (the believed pose for Move, the post-flip
+    pose for Flip); ``extra_cost`` is added to Gamma (alpha_3 for Flip).
     """
 
-    def __init__(self, ensemble, state: RobotState, intr: Intrinsics, norm: float, lam: float,
-                 G_obj: np.ndarray, extra_cost: float, cfg: PlannerConfig,
-                 alpha: tuple[float, float] = (ALPHA_1, ALPHA_2)) -> None:
-        self.ensemble, self.state, self.intr, self.norm, self.lam = ensemble, state, intr, norm, lam
-        self.G = G_obj
-        self.to_obj = G_obj @ invert(state.T_world_obj)  # world -> branch object frame
+    def __init__(self, ensemble, state: RobotState, intr: Intrinsics, norm: float, T_world_obj: np.ndarray,
+                 extra_cost: float, cfg: PlannerConfig, alpha: tuple[float, float] = (ALPHA_1, ALPHA_2)) -> None:
+        self.ensemble, self.state, self.intr, self.norm = ensemble, state, intr, norm
+        self.T_world_obj = np.asarray(T_world_obj, float)
+        self.to_obj = invert(self.T_world_obj)  # world -> branch object frame
         self.extra_cost, self.cfg, self.alpha = extra_cost, cfg, alpha
+        self.lam = cfg.lam
         self.evaluations = 0
+
+    @property
+    def centre(self) -> np.ndarray:
+        return self.T_world_obj[:3, 3]
 
     def obj_poses(self, T_world: np.ndarray) -> np.ndarray:
         return self.to_obj[None] @ np.asarray(T_world).reshape(-1, 4, 4)
 
     def world_poses(self, T_obj: np.ndarray) -> np.ndarray:
-        return invert(self.to_obj)[None] @ np.asarray(T_obj).reshape(-1, 4, 4)
+        return self.T_world_obj[None] @ np.asarray(T_obj).reshape(-1, 4, 4)
 
     def costs(self, T_world: np.ndarray) -> tuple[np.ndarray, list[str]]:
         """Gamma (N,) from the camera of the arm on each pose's side, and those arms."""
@@ -309,46 +370,52 @@ class BranchObjective:
         """(L, U normalised, Gamma), each (N,)."""
         T_world = np.asarray(T_world).reshape(-1, 4, 4)
         self.evaluations += len(T_world)
-        U = unc.pose_uncertainty(self.ensemble, self.obj_poses(T_world), self.intr, self.cfg.kind,
+        U = unc.pose_uncertainty(self.ensemble, self.obj_poses(T_world), self.intr, self.cfg.measure,
                                  n_samples=self.cfg.score_samples).scores / self.norm
         G, _ = self.costs(T_world)
         return self.lam * G - U, U, G
 
+    def usable(self, T_world: np.ndarray, points_obj: np.ndarray) -> np.ndarray:
+        """Reachable by some arm and keeping the object off the image border, (N,) bool."""
+        return (self.state.check_reachable(T_world)
+                & in_frame(self.obj_poses(T_world), points_obj, self.intr, self.cfg.border_margin))
+
 
 # ---------------------------------------------------------------------------------- refinement
 def _lookat_params(T_world: np.ndarray, centre: np.ndarray) -> np.ndarray:
-    """(azimuth, elevation, distance, 0, 0) of a camera position around ``centre``."""
-    d = T_world[:3, 3] - centre
-    r = float(np.linalg.norm(d))
-    return np.array([np.arctan2(d[1], d[0]), np.arcsin(np.clip(d[2] / r, -1, 1)), r, 0.0, 0.0])
+    """(azimuth, elevation, distance, 0, 0) of camera positions (B, 4, 4) around ``centre``, (B, 5)."""
+    d = np.asarray(T_world).reshape(-1, 4, 4)[:, :3, 3] - centre
+    r = np.linalg.norm(d, axis=1)
+    return np.stack([np.arctan2(d[:, 1], d[:, 0]), np.arcsin(np.clip(d[:, 2] / r, -1, 1)), r,
+                     np.zeros_like(r), np.zeros_like(r)], 1)
 
 
-def _lookat_pose(p: np.ndarray, centre: np.ndarray) -> np.ndarray:
-    """Camera-to-world pose of 5-DoF look-at parameters (see :func:`refine_pattern`)."""
-    az, el, r, du, dv = p
-    dirn = np.array([np.cos(el) * np.cos(az), np.cos(el) * np.sin(az), np.sin(el)])
-    right = np.array([-np.sin(az), np.cos(az), 0.0])
+def _lookat_poses(p: np.ndarray, centre: np.ndarray) -> np.ndarray:
+    """Camera-to-world poses (B, 4, 4) of 5-DoF look-at parameters (B, 5) (see :func:`refine_pattern`)."""
+    az, el, r, du, dv = np.asarray(p, float).T
+    dirn = np.stack([np.cos(el) * np.cos(az), np.cos(el) * np.sin(az), np.sin(el)], 1)
+    right = np.stack([-np.sin(az), np.cos(az), np.zeros_like(az)], 1)
     up = np.cross(dirn, right)
-    return look_at(centre + r * dirn, centre + du * right + dv * up)
+    return look_at(centre + r[:, None] * dirn, centre + du[:, None] * right + dv[:, None] * up)
 
 
 def refine_pattern(objective: BranchObjective, T_world: np.ndarray, start_losses: np.ndarray,
-                   reachable: Callable, points_obj: np.ndarray, r_bounds: tuple[float, float], iters: int,
+                   points_obj: np.ndarray, r_bounds: tuple[float, float], iters: int,
                    steps: tuple[float, ...] = (np.radians(8.0), np.radians(8.0), 0.03, 0.01, 0.01),
                    ) -> tuple[np.ndarray, np.ndarray, list[list[float]]]:
     """Compass search from each start pose (B, 4, 4) on (azimuth, elevation, distance of the eye,
     gaze shift right, up), all starts in lockstep.
 
-    Each iteration scores the 10 neighbours (+-step along each parameter) of every start in one
-    batch; a start moves to its best neighbour that lowers its loss, stays reachable and in the
-    shell ``r_bounds`` and keeps the object off the image border, else halves its steps.
-    Returns the poses (B, 4, 4), their losses (B,) and per start the best loss after each
+    Each iteration takes the 10 neighbours (+-step along each parameter) of every start, scores
+    those that are reachable, in the shell ``r_bounds`` and keep the object off the image border
+    in one batch; a start moves to its best neighbour if that lowers its loss, else halves its
+    steps. Returns the poses (B, 4, 4), their losses (B,) and per start the best loss after each
     iteration (the trace, beginning with ``start_losses``).
     """
-    centre = objective.state.T_world_obj[:3, 3]
+    centre = objective.centre
     T0 = np.asarray(T_world).reshape(-1, 4, 4)
     B = len(T0)
-    p = np.stack([_lookat_params(T, centre) for T in T0])
+    p = _lookat_params(T0, centre)
     best_T, best_L = T0.copy(), np.asarray(start_losses, float).copy()
     traces = [[float(x)] for x in best_L]
     step = np.tile(np.asarray(steps, float), (B, 1))
@@ -357,43 +424,25 @@ def refine_pattern(objective: BranchObjective, T_world: np.ndarray, start_losses
         cand = p[:, None, :] + np.concatenate([eye, -eye])[None] * step[:, None, :]  # (B, 10, 5)
         cand[..., 1] = np.clip(cand[..., 1], -np.radians(89.0), np.radians(89.0))
         cand[..., 2] = np.clip(cand[..., 2], *r_bounds)
-        poses = np.stack([_lookat_pose(c, centre) for c in cand.reshape(-1, 5)])
-        L = objective(poses)[0].reshape(B, 10)
-        ok = (np.asarray(reachable(poses), bool).reshape(B, 10)
-              & in_frame(objective.obj_poses(poses), points_obj, objective.intr,
-                         objective.cfg.border_margin).reshape(B, 10))
-        L_ok = np.where(ok, L, np.inf)
-        j = L_ok.argmin(1)
+        poses = _lookat_poses(cand.reshape(-1, 5), centre)
+        ok = objective.usable(poses, points_obj)
+        L = np.full(len(poses), np.inf)
+        if ok.any():  # render only the neighbours that could be chosen
+            L[ok] = objective(poses[ok])[0]
+        L = L.reshape(B, 10)
+        j = L.argmin(1)
         for b in range(B):
-            if L_ok[b, j[b]] < best_L[b] - 1e-12:
-                p[b], best_T[b], best_L[b] = cand[b, j[b]], poses[b * 10 + j[b]], L_ok[b, j[b]]
+            if L[b, j[b]] < best_L[b] - 1e-12:
+                p[b], best_T[b], best_L[b] = cand[b, j[b]], poses[b * 10 + j[b]], L[b, j[b]]
             else:
                 step[b] *= 0.5
             traces[b].append(float(best_L[b]))
     return best_T, best_L, traces
 
 
-def _skew(w: torch.Tensor) -> torch.Tensor:
-    z = torch.zeros_like(w[..., 0])
-    return torch.stack([torch.stack([z, -w[..., 2], w[..., 1]], -1),
-                        torch.stack([w[..., 2], z, -w[..., 0]], -1),
-                        torch.stack([-w[..., 1], w[..., 0], z], -1)], -2)
-
-
-def _exp_se3(xi: torch.Tensor) -> torch.Tensor:
-    """Pose increments (B, 4, 4) from (B, 6) = (translation, rotation vector); Rodrigues rotation."""
-    t, w = xi[:, :3], xi[:, 3:]
-    theta = torch.sqrt((w * w).sum(-1) + 1e-12)[:, None, None]
-    K = _skew(w)
-    R = torch.eye(3, dtype=xi.dtype) + torch.sin(theta) / theta * K + (1 - torch.cos(theta)) / theta**2 * (K @ K)
-    top = torch.cat([R, t[:, :, None]], -1)
-    bottom = torch.tensor([0.0, 0.0, 0.0, 1.0], dtype=xi.dtype).expand(len(xi), 1, 4)
-    return torch.cat([top, bottom], 1)
-
-
-def refine_gradient(objective: BranchObjective, T_world: np.ndarray, reachable: Callable,
-                    points_obj: np.ndarray, r_bounds: tuple[float, float], steps: int = 60,
-                    patience: int = 12, lr: float = 3e-3) -> tuple[np.ndarray, np.ndarray, list[list[float]]]:
+def refine_gradient(objective: BranchObjective, T_world: np.ndarray, points_obj: np.ndarray,
+                    r_bounds: tuple[float, float], steps: int = 60, patience: int = 12,
+                    lr: float = 3e-3) -> tuple[np.ndarray, np.ndarray, list[list[float]]]:
     """The authors' refinement: Adam on a 6-DoF increment ``T = T0 exp(xi)`` of each start pose
     (B, 4, 4), the loss differentiated through the volume renderer; at most ``steps`` steps, each
     candidate stops after ``patience`` steps without improvement or when its camera leaves the
@@ -406,7 +455,7 @@ def refine_gradient(objective: BranchObjective, T_world: np.ndarray, reachable: 
     arms = objective.state.arm_for(T0)
     cams = torch.as_tensor(np.stack([objective.state.arm_cameras[a] for a in arms]), dtype=torch.float32)
     T0_obj = torch.as_tensor(objective.obj_poses(T0), dtype=torch.float32)
-    to_world = torch.as_tensor(invert(objective.to_obj), dtype=torch.float32)
+    to_world = torch.as_tensor(objective.T_world_obj, dtype=torch.float32)
     xi = torch.zeros(B, 6, requires_grad=True)
     opt = torch.optim.Adam([xi], lr=lr)
     a1, a2 = objective.alpha
@@ -415,10 +464,10 @@ def refine_gradient(objective: BranchObjective, T_world: np.ndarray, reachable: 
     stale = np.zeros(B, int)
     traces: list[list[float]] = [[] for _ in range(B)]
     for _ in range(steps):
-        T_obj = T0_obj @ _exp_se3(xi)
+        T_obj = T0_obj @ pose_increment(xi)
         o, d = rays_from_pose_tensor(T_obj, intr)
         out = ens.render_rays(o.reshape(-1, 3), d.reshape(-1, 3), cfg.score_samples)
-        rgb = out.rgb.view(ens.members, B, -1, 3)
+        rgb = out.rgb.view(out.rgb.shape[0], B, -1, 3)
         U = ((rgb - rgb.mean(0, keepdim=True)) ** 2).sum(-1).mean(0).sum(-1) / objective.norm
         T_w = to_world @ T_obj
         tr = (cams[:, :3, :3] * T_w[:, :3, :3]).sum((-1, -2))  # trace(R1^T R2)
@@ -445,10 +494,11 @@ def refine_gradient(objective: BranchObjective, T_world: np.ndarray, reachable: 
         L.sum().backward()
         xi.grad[stale >= patience] = 0.0  # stopped candidates stay put
         opt.step()
-    T_best_obj = (T0_obj @ _exp_se3(torch.as_tensor(best_xi, dtype=torch.float32))).detach().numpy().astype(float)
+    T_best_obj = (T0_obj @ pose_increment(torch.as_tensor(best_xi, dtype=torch.float32))).detach().numpy()
+    T_best_obj = T_best_obj.astype(float)
     T_best_obj[:, :3, :3] = Rotation.from_matrix(T_best_obj[:, :3, :3]).as_matrix()  # re-orthonormalise
     T_best = objective.world_poses(T_best_obj)
-    ok = np.asarray(reachable(T_best), bool).reshape(-1) & in_frame(T_best_obj, points_obj, intr, cfg.border_margin)
+    ok = objective.usable(T_best, points_obj)
     T_out = np.where(ok[:, None, None], T_best, T0)
     return T_out, objective(T_out)[0], traces
 
@@ -456,130 +506,145 @@ def refine_gradient(objective: BranchObjective, T_world: np.ndarray, reachable: 
 # ---------------------------------------------------------------------------------- search
 def plan_branch(objective: BranchObjective, name: str, T_world: np.ndarray, counts: dict[str, int],
                 points_obj: np.ndarray, r0: float) -> BranchResult:
-    """Score the filtered candidates (camera-to-world, (S, 4, 4)) of one branch, keep the diverse
-    top-k, refine each and return the best."""
+    """Score the usable candidates (camera-to-world, (S, 4, 4)) of one branch, keep the diverse
+    top-k, refine each and return the best (with the others as fallbacks)."""
     cfg, state = objective.cfg, objective.state
     L, U, G = objective(T_world)
     order = np.argsort(L)
     dirs = objective.obj_poses(T_world)[:, :3, 3]
     diverse = diverse_top_k(dirs, order, cfg.k, cfg.min_sep_deg)
     starts = T_world[diverse]
+    r_bounds = (cfg.shell[0] * r0, cfg.shell[1] * r0)
     if cfg.refine == "gradient":
-        if cfg.kind != "rgb":
-            raise ValueError("gradient refinement differentiates the RGB variance only: use refine='pattern'")
-        refined, refined_L, traces = refine_gradient(objective, starts, state.check_reachable, points_obj,
-                                                     (cfg.shell[0] * r0, cfg.shell[1] * r0), cfg.grad_steps,
+        refined, refined_L, traces = refine_gradient(objective, starts, points_obj, r_bounds, cfg.grad_steps,
                                                      cfg.grad_patience, cfg.grad_lr)
     elif cfg.refine == "pattern":
-        refined, refined_L, traces = refine_pattern(objective, starts, L[diverse], state.check_reachable,
-                                                    points_obj, (cfg.shell[0] * r0, cfg.shell[1] * r0),
+        refined, refined_L, traces = refine_pattern(objective, starts, L[diverse], points_obj, r_bounds,
                                                     cfg.refine_iters)
-    elif cfg.refine == "none":
-        refined, refined_L, traces = starts, L[diverse], [[float(x)] for x in L[diverse]]
     else:
-        raise ValueError(f"unknown refinement {cfg.refine!r}: use 'pattern', 'gradient' or 'none'")
+        refined, refined_L, traces = starts, L[diverse], [[float(x)] for x in L[diverse]]
     # a refinement that did not help keeps its start
-    worse = refined_L > L[diverse]
-    refined = np.where(worse[:, None, None], starts, refined)
-    refined_L = np.where(worse, L[diverse], refined_L)
-    b = _first_verified(state, refined, refined_L, name)
+    improved = refined_L < L[diverse]
+    refined = np.where(improved[:, None, None], refined, starts)
+    refined_L = np.where(improved, refined_L, L[diverse])
+    b, rejected = _first_verified(state, refined, refined_L, name)
     T_best = refined[b]
     Lb, Ub, Gb = (float(x[0]) for x in objective(T_best))
     arm = state.arm_for(T_best)[0]
+    # fallbacks: the other refined candidates (not those the exact check rejected), then every
+    # scored candidate by loss except the starts whose refinement did not move them (listed already)
+    alt = [refined[i] for i in np.argsort(refined_L, kind="stable") if i != b and i not in rejected]
+    unmoved = set(diverse[~improved].tolist())
+    alt += [T_world[i] for i in order if int(i) not in unmoved]
+    alt_world = np.stack(alt) if alt else np.zeros((0, 4, 4))
     counts = dict(counts, scored=len(T_world), diverse=len(diverse))
     return BranchResult(name, objective.obj_poses(T_best)[0], T_best, arm, Ub, Gb, Lb, counts,
-                        objective.obj_poses(T_world), T_world, U, L, diverse, L[diverse].copy(),
-                        refined_L.copy(), traces, refined)
+                        objective.T_world_obj.copy(), objective.obj_poses(T_world), T_world, U, L, diverse,
+                        L[diverse].copy(), refined_L.copy(), traces, refined, objective.obj_poses(alt_world),
+                        alt_world)
 
 
-def _first_verified(state: RobotState, poses: np.ndarray, losses: np.ndarray, branch: str) -> int:
-    """Index of the lowest-loss pose that passes ``state.verify`` (all pass without one)."""
-    order = np.argsort(losses)
+def _first_verified(state: RobotState, poses: np.ndarray, losses: np.ndarray, branch: str) -> tuple[int, set[int]]:
+    """Index of the lowest-loss pose that passes ``state.verify`` (all pass without one), and the
+    indices rejected before it."""
+    order = np.argsort(losses, kind="stable")
     if state.verify is None:
-        return int(order[0])
+        return int(order[0]), set()
+    rejected: set[int] = set()
     for i in order:
         if state.verify(poses[i]):
-            return int(i)
+            return int(i), rejected
+        rejected.add(int(i))
     raise ValueError(f"{branch} branch: none of the {len(poses)} refined candidates passed the exact "
                      "reachability check (the reachability map and IK disagree on all of them)")
 
 
-def next_action(ensemble, robot_state: RobotState, intr: Intrinsics | None = None,
-                allow_flip: bool = False, flip_possible: bool = True, lam: float = 1.0,
-                n_candidates: int | None = None, k: int | None = None, seed: int = 0,
-                dataset=None, r0: float | None = None, flip_cost: float = FLIP_COST,
-                config: PlannerConfig | None = None, norm: float | None = None) -> Action:
-    """The next-best action: minimise ``L = lam Gamma - U`` over Moves (and Flips, when
-    ``allow_flip and flip_possible``).
-
-    Args:
-        ensemble: the fitted :class:`~actnerf_lite.ensemble.NerfEnsemble`.
-        robot_state: believed object pose, arm cameras and reachability (:class:`RobotState`).
-        intr: the camera; candidates are scored at ``config.score_res`` with its field of view
-            (default 45 degrees).
-        dataset: the training views; their mean camera distance sets r0 (else ``r0`` or 0.35 m).
-        flip_cost: alpha_3. ``norm``: a precomputed normaliser (else the sphere mean at r0).
-        n_candidates, k: override ``config``.
-    Raises:
-        ValueError: unfitted ensemble, empty dataset, or no reachable, in-frame candidate.
-    """
-    t0 = time.perf_counter()
-    cfg = config or PlannerConfig()
-    if n_candidates is not None:
-        cfg = replace(cfg, n_candidates=n_candidates)
-    if k is not None:
-        cfg = replace(cfg, k=k)
-    if cfg.k < 1:
-        raise ValueError(f"k must be >= 1, got {cfg.k}")
-    unc.check_kind(cfg.kind)
-    if getattr(ensemble, "total_steps", 1) == 0:
-        raise ValueError("the ensemble has not been fitted yet: call ensemble.fit(dataset, ...) first")
-    if r0 is None:
-        r0 = shell_radius(dataset)
-    fovy = intr.fovy_deg if intr is not None else 45.0
-    score_intr = Intrinsics(cfg.score_res, cfg.score_res, fovy)
-    rng = np.random.default_rng(seed)
-    if norm is None:
-        norm = unc.normaliser(ensemble, score_intr, cfg.kind, cfg.norm_poses, seed, r0, cfg.score_samples)
-
-    T_world = sample_candidates(robot_state, r0, cfg.n_candidates, rng, cfg.shell)
+def search_branch(ensemble, state: RobotState, name: str, T_world_obj: np.ndarray, extra_cost: float,
+                  cfg: PlannerConfig, score_intr: Intrinsics, norm: float, r0: float, rng: np.random.Generator,
+                  points_obj: np.ndarray) -> BranchResult:
+    """One branch with the object at ``T_world_obj``: sample the shell around its centre, keep the
+    reachable, in-frame candidates and :func:`plan_branch` them. Raises ``ValueError`` when no
+    candidate survives."""
+    objective = BranchObjective(ensemble, state, score_intr, norm, T_world_obj, extra_cost, cfg)
+    T_world = sample_candidates(state, r0, cfg.n_candidates, rng, cfg.shell, centre=objective.centre)
     counts = {"sampled": len(T_world)}
-    ok = robot_state.check_reachable(T_world)
+    ok = state.check_reachable(T_world)
     counts["reachable"] = int(ok.sum())
     if not ok.any():
         raise ValueError(f"none of the {len(T_world)} candidate poses (shell {cfg.shell[0] * r0:.2f}-"
                          f"{cfg.shell[1] * r0:.2f} m around the object) is reachable by any arm")
     T_world = T_world[ok]
-    points = object_points(ensemble)
-    keep = in_frame(invert(robot_state.T_world_obj)[None] @ T_world, points, score_intr, cfg.border_margin)
+    keep = in_frame(objective.obj_poses(T_world), points_obj, score_intr, cfg.border_margin)
     counts["in_frame"] = int(keep.sum())
     if not keep.any():
         raise ValueError(f"all {len(T_world)} reachable candidates put the object at the image border "
                          "(shell too small for the object?): pass a larger r0 or a smaller border_margin")
-    T_world = T_world[keep]
+    return plan_branch(objective, name, T_world[keep], counts, points_obj, r0)
 
-    branches = {}
-    move = BranchObjective(ensemble, robot_state, score_intr, norm, lam, np.eye(4), 0.0, cfg)
-    branches["move"] = plan_branch(move, "move", T_world, counts, points, r0)
+
+def check_config(cfg: PlannerConfig) -> PlannerConfig:
+    """Validate a :class:`PlannerConfig` (``ValueError`` naming the bad setting)."""
+    unc.check_measure(cfg.measure)
+    if cfg.refine not in REFINEMENTS:
+        raise ValueError(f"unknown refinement {cfg.refine!r}: use {', '.join(map(repr, REFINEMENTS))}")
+    if cfg.refine == "gradient" and cfg.measure != "rgb":
+        raise ValueError("gradient refinement differentiates the RGB variance only: use refine='pattern'")
+    for name in ("n_candidates", "k", "score_image_size", "score_samples", "norm_poses"):
+        if getattr(cfg, name) < 1:
+            raise ValueError(f"PlannerConfig.{name} must be >= 1, got {getattr(cfg, name)}")
+    if not (0 < cfg.shell[0] <= cfg.shell[1]):
+        raise ValueError(f"PlannerConfig.shell must be (inner, outer) with 0 < inner <= outer, got {cfg.shell}")
+    for name in ("lam", "flip_cost"):
+        if not np.isfinite(getattr(cfg, name)):
+            raise ValueError(f"PlannerConfig.{name} must be finite, got {getattr(cfg, name)}")
+    return cfg
+
+
+def next_action(ensemble, state: RobotState, intr: Intrinsics | None = None, config: PlannerConfig | None = None,
+                seed: int = 0, dataset=None, r0: float | None = None, norm: float | None = None) -> Action:
+    """The next-best action: minimise ``L = lam Gamma - U`` over Moves, and Flips when
+    ``config.allow_flip`` and the state offers a flip (``state.flip_pose`` is not None).
+
+    Args:
+        ensemble: the fitted learner (:class:`~actnerf_lite.ensemble.NerfEnsemble` or anything with
+            the same ``render`` / ``render_rays``).
+        state: believed object pose, arm cameras, reachability and flip pose (:class:`RobotState`).
+        intr: the camera; candidates are scored at ``config.score_image_size`` with its field of
+            view (default 45 degrees).
+        config: the search settings (None: :class:`PlannerConfig` defaults).
+        seed: seeds the candidate samples (and the normaliser's sphere).
+        dataset: the training views; their mean camera distance sets r0 (else ``r0`` or 0.35 m).
+        norm: a precomputed normaliser (else the sphere mean at r0).
+    Raises:
+        ValueError: unfitted ensemble, empty dataset, bad settings, or no reachable, in-frame
+            candidate for the Move branch (a Flip branch without one is dropped with a note).
+    """
+    t0 = time.perf_counter()
+    cfg = check_config(config if config is not None else PlannerConfig())
+    if getattr(ensemble, "total_steps", 1) == 0:
+        raise ValueError("the ensemble has not been fitted yet: call ensemble.fit(dataset, ...) first")
+    if r0 is None:
+        r0 = shell_radius(dataset)
+    fovy = intr.fovy_deg if intr is not None else 45.0
+    score_intr = Intrinsics(cfg.score_image_size, cfg.score_image_size, fovy)
+    rng = np.random.default_rng(seed)
+    if norm is None:
+        norm = unc.normaliser(ensemble, score_intr, cfg.measure, cfg.norm_poses, seed, r0, cfg.score_samples)
+    points = object_points(ensemble)
+    common = dict(cfg=cfg, score_intr=score_intr, norm=norm, r0=r0, rng=rng, points_obj=points)
+    branches = {"move": search_branch(ensemble, state, "move", state.T_world_obj, 0.0, **common)}
     notes = []
-    if allow_flip and flip_possible:
-        F = flip_transform(cfg.flip_axis)
-        flip = BranchObjective(ensemble, robot_state, score_intr, norm, lam, invert(F), flip_cost, cfg)
-        # the flipped object occupies other points of the (fixed) world; in-frame test in its frame
-        keep_f = in_frame(flip.obj_poses(T_world), points, score_intr, cfg.border_margin)
-        if keep_f.any():
-            try:
-                branches["flip"] = plan_branch(flip, "flip", T_world[keep_f],
-                                               dict(counts, in_frame=int(keep_f.sum())), points, r0)
-            except ValueError as err:
-                notes.append(str(err))
-        else:
-            notes.append("flip branch: every candidate puts the flipped object at the border")
-    elif allow_flip:
-        notes.append("flip branch skipped: no grasp passes the threshold (flip_possible=False)")
+    if cfg.allow_flip and state.flip_pose is not None:
+        try:
+            branches["flip"] = search_branch(ensemble, state, "flip", state.flip_pose, cfg.flip_cost, **common)
+        except ValueError as err:
+            notes.append(f"flip branch dropped: {err}")
+    elif cfg.allow_flip:
+        notes.append("flip branch skipped: no flip is possible now (the robot state has no flip_pose)")
     best = min(branches.values(), key=lambda b: b.L)
-    T_after = robot_state.T_world_obj @ flip_transform(cfg.flip_axis) if best.name == "flip" else None
     return Action(kind=best.name, arm=best.arm, T_obj_cam=best.T_obj_cam, T_world_cam=best.T_world_cam,
                   U=best.U, Gamma=best.Gamma, L=best.L, below_centre=bool(best.T_obj_cam[2, 3] < 0.0),
-                  counts=best.counts, seconds=time.perf_counter() - t0, lam=lam, normaliser=norm, r0=r0,
-                  T_world_obj_after=T_after, branches=branches, notes=notes)
+                  counts=best.counts, seconds=time.perf_counter() - t0, lam=cfg.lam, normaliser=norm, r0=r0,
+                  T_world_obj_after=best.T_world_obj.copy() if best.name == "flip" else None,
+                  alternatives_obj=best.alternatives_obj, alternatives_world=best.alternatives_world,
+                  branches=branches, notes=notes)

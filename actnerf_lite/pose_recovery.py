@@ -17,16 +17,23 @@ does not depend on the crop size. Background pixels of a capture (outside its ma
 like the model's renders.
 
 Optimisers: Nelder-Mead, COBYLA and Powell from ``scipy.optimize``, each from the nominal pose and
-``n_starts`` perturbed starts (sigma_t 3 cm as a norm, sigma_rot 4 degrees per axis); "combined"
-keeps the lowest loss over every run. ``"adam"`` adds the gradient-based iNeRF baseline: Adam on
-the same 6 parameters, differentiating through :meth:`NerfEnsemble.render_rays`, from the nominal
-pose only (as iNeRF). ``multi=False`` is the single-image variant: the first capture only.
+``n_starts`` perturbed starts (sigma_t 3 cm as a norm, sigma_rot 4 degrees per axis), and
+``"adam"``, the gradient-based iNeRF baseline (Adam on the same 6 parameters, differentiating
+through ``render_rays``, from the nominal pose only, as iNeRF). Every run's final pose is then
+scored by one referee loss over a larger pixel subset (``polish_pixels``), and "combined" (the
+result) takes the best of them and polishes it with Adam on that referee loss (``polish_steps``,
+keeping the best pose seen, its start included): the cheap derivative-free searches find the
+basin, the gradient on more pixels finishes it, so combined is at least as good as its best member
+by the referee loss. (A 256-pixel subset alone leaves a bias of about 1.5 degrees on a 5.7 cm cube
+that 1024 pixels halve.) ``multi=False`` is the single-image variant: the first capture only. Settings:
+:class:`actnerf_lite.configs.RecoveryConfig` (its :meth:`~actnerf_lite.configs.RecoveryConfig.loop`
+preset is the cheaper one of the active-learning loop).
 
-Cost: renders are cheap by construction: captures are block-averaged to at most ``work_res`` px
-(default 64), only a fixed seeded subset of each capture's crop is rendered (``max_pixels``,
-default 256), with 32 samples per ray, by a one-member mean-field copy of the ensemble
-(:func:`mean_field`), on one torch thread: about 10 ms per 4-image evaluation on a busy 2-core
-machine.
+Cost: renders are cheap by construction: captures are block-averaged to at most
+``work_image_size`` px (default 64), only a fixed seeded subset of each capture's crop is rendered
+(``max_pixels``, default 256, for the searches; ``polish_pixels``, default 1024, for the referee and
+the polish), with 32 samples per ray, by a one-member mean-field copy of the ensemble
+(:func:`mean_field`).
 """
 from __future__ import annotations
 
@@ -39,26 +46,32 @@ import numpy as np
 import torch
 from scipy import optimize
 from scipy.spatial.transform import Rotation
-from tqdm.auto import tqdm
+from skimage.measure import block_reduce
 
 from actnerf_lite import geometry as geo
 from actnerf_lite.cameras import Intrinsics, rays_from_pose_tensor
-from actnerf_lite.config import fast_or
+from actnerf_lite.configs import RecoveryConfig
+from actnerf_lite.lie import exp_so3
+from actnerf_lite.progress import track
 
 #: One unit of the search vector: 1 cm of translation, 5 degrees of rotation.
 T_SCALE_M = 0.01
 R_SCALE_RAD = float(np.radians(5.0))
-#: Start perturbations (method.md): translation norm ~3 cm (per axis 3/sqrt(3) cm), 4 deg per axis.
+#: Start perturbations (the authors' code): translation norm ~3 cm (per axis 3/sqrt(3) cm), 4 deg per axis.
 START_SIGMA_T_M = 0.03
 START_SIGMA_ROT_DEG = 4.0
 OPTIMISERS: tuple[str, ...] = ("nelder-mead", "cobyla", "powell", "adam")
+SCIPY_OPTIMISERS: tuple[str, ...] = ("nelder-mead", "cobyla", "powell")
+MODELS: tuple[str, ...] = ("mean-field", "ensemble")
 LOSSES: tuple[str, ...] = ("ssd", "l1crop")
 
 
 # ------------------------------------------------------------------------------------ data types
 @dataclass
 class RunResult:
-    """One optimiser run from one start (start 0 = the nominal pose)."""
+    """One optimiser run from one start (start 0 = the nominal pose; the "polish" run starts from
+    the best of the others and has that run's start index). ``loss``: the referee loss of its final
+    pose (the same for every run, see the module docstring); ``trace``: the loss it optimised."""
 
     optimiser: str
     start: int
@@ -71,18 +84,27 @@ class RunResult:
 
 @dataclass
 class Recovery:
-    """Result of :func:`reacquire`: the lowest-loss pose over all runs ("combined")."""
+    """Result of :func:`reacquire`: the lowest-loss pose over all runs, the polish included
+    ("combined"). ``ok`` when the loss per image is at most ``RecoveryConfig.max_loss`` (else
+    ``reason`` says so: the captures match the model at no pose found, so re-capture)."""
 
+    ok: bool
+    reason: str
     T_world_obj: np.ndarray
     loss: float
     runs: list[RunResult]
     seconds: float
     multi: bool
     loss_name: str
+    n_images: int = 1
 
     @property
     def best(self) -> RunResult:
         return min(self.runs, key=lambda r: r.loss)
+
+    @property
+    def loss_per_image(self) -> float:
+        return self.loss / self.n_images
 
     @property
     def n_evals(self) -> int:
@@ -121,12 +143,6 @@ def x_from_pose(T_world_obj: np.ndarray, T_nominal: np.ndarray) -> np.ndarray:
     return np.concatenate([(T_world_obj[:3, 3] - T_nominal[:3, 3]) / T_SCALE_M, r / R_SCALE_RAD])
 
 
-def _skew(v: torch.Tensor) -> torch.Tensor:
-    z = v.new_zeros(())
-    return torch.stack([torch.stack([z, -v[2], v[1]]), torch.stack([v[2], z, -v[0]]),
-                        torch.stack([-v[1], v[0], z])])
-
-
 def _unpack(capture: Any) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """(rgb, mask, T_world_cam) from a tuple or from a workcell ``Capture``."""
     if hasattr(capture, "T_world_cam") and hasattr(capture, "rgb"):
@@ -136,30 +152,26 @@ def _unpack(capture: Any) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     raise ValueError("each capture must be (rgb (H,W,3), mask (H,W), T_world_cam (4,4)) or a workcell Capture")
 
 
-def _block_mean(a: np.ndarray, f: int) -> np.ndarray:
-    """Average ``f x f`` pixel blocks of an (H, W, ...) array (H, W divisible by f)."""
-    H, W = a.shape[:2]
-    return a.reshape(H // f, f, W // f, f, *a.shape[2:]).mean(axis=(1, 3))
-
-
-def working_intrinsics(intr: Intrinsics, work_res: int) -> tuple[Intrinsics, int]:
+def working_intrinsics(intr: Intrinsics, work_image_size: int) -> tuple[Intrinsics, int]:
     """The downsampled camera (same field of view) and the integer block factor."""
-    f = max(1, int(np.ceil(max(intr.width, intr.height) / work_res)))
+    if work_image_size < 1:
+        raise ValueError(f"work_image_size must be >= 1, got {work_image_size}")
+    f = max(1, int(np.ceil(max(intr.width, intr.height) / work_image_size)))
     while f > 1 and (intr.width % f or intr.height % f):
         f -= 1
     return Intrinsics(intr.width // f, intr.height // f, intr.fovy_deg), f
 
 
-def prepare_captures(captures: Sequence[Any], intr: Intrinsics, work_res: int = 32,
-                     margin: float = 0.15, max_pixels: int | None = None,
+def prepare_captures(captures: Sequence[Any], intr: Intrinsics, work_image_size: int = RecoveryConfig.work_image_size,
+                     margin: float = 0.15, max_pixels: int | None = RecoveryConfig.max_pixels,
                      seed: int = 0) -> tuple[list[_Image], Intrinsics]:
-    """Validate, downsample and crop the captures; keep at most ``max_pixels`` pixels of each
-    crop (a seeded random subset, fixed for the whole optimisation). Raises ``ValueError`` on
-    bad input."""
+    """Validate, downsample (block means, ``skimage.measure.block_reduce``) and crop the
+    captures; keep at most ``max_pixels`` pixels of each crop (a seeded random subset, fixed for
+    the whole optimisation; None or 0: all). Raises ``ValueError`` on bad input."""
     rng = np.random.default_rng(seed)
     if captures is None or len(captures) == 0:
         raise ValueError("reacquire needs at least one capture (rgb, mask, T_world_cam); got none")
-    wintr, f = working_intrinsics(intr, work_res)
+    wintr, f = working_intrinsics(intr, work_image_size)
     out = []
     for k, cap in enumerate(captures):
         rgb, mask, T = _unpack(cap)
@@ -178,8 +190,8 @@ def prepare_captures(captures: Sequence[Any], intr: Intrinsics, work_res: int = 
             raise ValueError(f"capture {k}: T_world_cam must be 4x4, got {T.shape}")
         if not mask.any():
             raise ValueError(f"capture {k}: the object is not visible (empty mask)")
-        img = _block_mean(rgb * mask[..., None], f)
-        m = _block_mean(mask.astype(np.float32), f) > 0
+        img = block_reduce(rgb * mask[..., None], (f, f, 1), np.mean)
+        m = block_reduce(mask.astype(np.float32), (f, f), np.mean) > 0
         rows, cols = np.nonzero(m)
         pad = int(np.ceil(margin * max(np.ptp(rows) + 1, np.ptp(cols) + 1))) + 1
         r0, r1 = max(rows.min() - pad, 0), min(rows.max() + pad + 1, wintr.height)
@@ -201,12 +213,12 @@ class PoseLoss:
     """
 
     def __init__(self, ensemble, images: list[_Image], intr: Intrinsics, T_nominal: np.ndarray,
-                 loss: str = "ssd", n_samples: int | None = None) -> None:
+                 loss: str = RecoveryConfig.loss, n_samples: int = RecoveryConfig.n_samples) -> None:
         if loss not in LOSSES:
             raise ValueError(f"unknown loss {loss!r}: choose one of {', '.join(LOSSES)}")
         self.ensemble, self.images, self.intr, self.loss_name = ensemble, images, intr, loss
         self.T_nominal = np.asarray(T_nominal, float)
-        self.n_samples = n_samples or 32
+        self.n_samples = n_samples
         self.device = ensemble.device
         self.T_wc = torch.as_tensor(np.stack([im.T_world_cam for im in images]), dtype=torch.float32)
         self.target = torch.cat([im.target for im in images]).to(self.device)
@@ -249,7 +261,7 @@ class PoseLoss:
         """Differentiable loss of a scaled search vector (torch, requires_grad)."""
         Rn = torch.as_tensor(self.T_nominal[:3, :3], dtype=torch.float32)
         tn = torch.as_tensor(self.T_nominal[:3, 3], dtype=torch.float32)
-        R = torch.matrix_exp(_skew(x[3:] * R_SCALE_RAD)) @ Rn
+        R = exp_so3(x[3:] * R_SCALE_RAD) @ Rn
         t = tn + x[:3] * T_SCALE_M
         R_ow, t_ow = R.T, -(R.T @ t)
         T_oc = torch.zeros(len(self.images), 4, 4)
@@ -298,11 +310,12 @@ def _run_scipy(name: str, f: PoseLoss, x0: np.ndarray, max_evals: int) -> np.nda
     return np.asarray(res.x, float)
 
 
-def _run_adam(f: PoseLoss, x0: np.ndarray, steps: int, lr: float = 0.1) -> np.ndarray:
-    """Gradient iNeRF: Adam on the scaled 6-vector through the differentiable renderer."""
+def _run_adam(f: PoseLoss, x0: np.ndarray, steps: int, lr: float) -> np.ndarray:
+    """Gradient iNeRF: Adam on the scaled 6-vector through the differentiable renderer; returns
+    the best x it evaluated (``x0`` included)."""
     x = torch.tensor(x0, dtype=torch.float32, requires_grad=True)
     opt = torch.optim.Adam([x], lr=lr)
-    best, best_x = np.inf, x0.copy()
+    best, best_x = np.inf, np.asarray(x0, float).copy()
     for _ in range(steps):
         opt.zero_grad()
         loss = f.torch_loss(x)
@@ -323,12 +336,16 @@ def start_vectors(n_starts: int, rng: np.random.Generator) -> np.ndarray:
     return np.vstack([np.zeros(6), np.hstack([t, r])])
 
 
-def _one_run(renderer, images, wintr, T_nom, loss, n_samples, name, x0, k, max_evals, adam_steps) -> RunResult:
-    f = PoseLoss(renderer, images, wintr, T_nom, loss, n_samples)
+def _one_run(f: PoseLoss, referee: PoseLoss, cfg: RecoveryConfig, name: str, x0: np.ndarray, k: int) -> RunResult:
+    """Run optimiser ``name`` on the loss ``f`` from ``x0``; its result scored by ``referee``."""
     t0 = time.perf_counter()
-    x = _run_adam(f, x0, adam_steps) if name == "adam" else _run_scipy(name, f, x0, max_evals)
-    T = pose_from_x(x, T_nom)
-    return RunResult(name, k, f.pose_loss(T), T, time.perf_counter() - t0, f.n_evals, f.trace)
+    if name in ("adam", "polish"):
+        steps, lr = (cfg.adam_steps, cfg.adam_lr) if name == "adam" else (cfg.polish_steps, cfg.polish_lr)
+        x = _run_adam(f, x0, steps, lr)
+    else:
+        x = _run_scipy(name, f, x0, cfg.max_evals)
+    T = pose_from_x(x, f.T_nominal)
+    return RunResult(name, k, referee.pose_loss(T), T, time.perf_counter() - t0, f.n_evals, f.trace)
 
 
 @contextmanager
@@ -343,12 +360,30 @@ def torch_threads(n: int | None):
         torch.set_num_threads(old)
 
 
+def check_config(cfg: RecoveryConfig) -> RecoveryConfig:
+    """Validate a :class:`RecoveryConfig` (``ValueError`` naming the bad setting)."""
+    if not cfg.optimisers:
+        raise ValueError("RecoveryConfig.optimisers is empty: give at least one optimiser")
+    for name in cfg.optimisers:
+        if name not in OPTIMISERS:
+            raise ValueError(f"unknown optimiser {name!r}: choose from {', '.join(OPTIMISERS)}")
+    if cfg.loss not in LOSSES:
+        raise ValueError(f"unknown loss {cfg.loss!r}: choose one of {', '.join(LOSSES)}")
+    if cfg.model not in MODELS:
+        raise ValueError(f"RecoveryConfig.model must be one of {', '.join(MODELS)}, got {cfg.model!r}")
+    for name in ("n_starts", "polish_steps", "max_pixels", "polish_pixels"):
+        if getattr(cfg, name) < 0:
+            raise ValueError(f"RecoveryConfig.{name} must be >= 0, got {getattr(cfg, name)}")
+    for name in ("max_evals", "adam_steps", "work_image_size", "n_samples"):
+        if getattr(cfg, name) < 1:
+            raise ValueError(f"RecoveryConfig.{name} must be >= 1, got {getattr(cfg, name)}")
+    if not cfg.max_loss > 0:
+        raise ValueError(f"RecoveryConfig.max_loss must be positive, got {cfg.max_loss}")
+    return cfg
+
+
 def reacquire(ensemble, captures: Sequence[Any], intr: Intrinsics, T_world_obj_nominal: np.ndarray,
-              loss: str = "ssd", optimisers: Sequence[str] = ("nelder-mead", "cobyla", "powell"),
-              n_starts: int = 5, multi: bool = True, seed: int = 0, max_evals: int | None = None,
-              adam_steps: int | None = None, work_res: int | None = None, n_samples: int | None = None,
-              max_pixels: int | None = None, model: str = "mean-field", threads: int | None = 1,
-              progress: bool = False) -> Recovery:
+              config: RecoveryConfig | None = None, progress: bool = False) -> Recovery:
     """Recover the object pose from captures taken after a flip.
 
     Args:
@@ -357,45 +392,43 @@ def reacquire(ensemble, captures: Sequence[Any], intr: Intrinsics, T_world_obj_n
             ``Capture`` objects; all with the intrinsics ``intr``.
         intr: the captures' camera.
         T_world_obj_nominal: the believed/intended pose (start 0 of every optimiser).
-        loss: ``"ssd"`` or ``"l1crop"``.
-        optimisers: any of ``"nelder-mead"``, ``"cobyla"``, ``"powell"``, ``"adam"``.
-        n_starts: perturbed starts per scipy optimiser in addition to the nominal one.
-        multi: all captures (True) or only the first (the single-image variant).
-        max_evals: loss evaluations per scipy run (default 150, fast mode 60).
-        adam_steps: Adam iterations (default 100, fast mode 30).
-        work_res: captures are block-averaged to at most this many pixels per side (default 64).
-        max_pixels: pixels of each capture's crop used by the loss (a seeded subset; default 256).
-        model: ``"mean-field"`` renders :func:`mean_field` (one member, M times cheaper) or
-            ``"ensemble"`` the mean of every member's render.
-        threads: torch threads while optimising (restored after). One thread: the renders are
-            small kernels, and on a busy 2-core machine two threads made them ~10x slower.
+        config: optimisers, starts, budgets, sizes (None: :class:`RecoveryConfig`, the full
+            Table III protocol; ``RecoveryConfig.loop()`` is the loop's cheaper preset).
+        progress: a progress line per optimiser run.
     Returns:
-        :class:`Recovery`; ``runs`` holds every (optimiser, start) run.
+        :class:`Recovery` ("combined": the lowest loss over every run, the Adam polish of the best
+        one included); ``runs`` holds every (optimiser, start) run.
     """
+    cfg = check_config(config if config is not None else RecoveryConfig())
     T_nom = geo.check_finite_pose(T_world_obj_nominal, "T_world_obj_nominal")
     if T_nom.shape != (4, 4):
         raise ValueError(f"T_world_obj_nominal must be a single 4x4 pose, got {T_nom.shape}")
-    for name in optimisers:
-        if name not in OPTIMISERS:
-            raise ValueError(f"unknown optimiser {name!r}: choose from {', '.join(OPTIMISERS)}")
-    if not optimisers:
-        raise ValueError("give at least one optimiser")
-    if n_starts < 0:
-        raise ValueError(f"n_starts must be >= 0, got {n_starts}")
     if captures is None or len(captures) == 0:
         raise ValueError("reacquire needs at least one capture (rgb, mask, T_world_cam); got none")
-    used = list(captures) if multi else [captures[0]]
-    if model not in ("mean-field", "ensemble"):
-        raise ValueError(f"model must be 'mean-field' or 'ensemble', got {model!r}")
-    images, wintr = prepare_captures(used, intr, work_res or 64, max_pixels=max_pixels or 256, seed=seed)
-    renderer = mean_field(ensemble) if model == "mean-field" else ensemble
-    max_evals = max_evals or fast_or(150, 60)
-    adam_steps = adam_steps or fast_or(100, 30)
-    starts = start_vectors(n_starts, np.random.default_rng(seed))
+    used = list(captures) if cfg.multi else [captures[0]]
+    images, wintr = prepare_captures(used, intr, cfg.work_image_size, max_pixels=cfg.max_pixels, seed=cfg.seed)
+    ref_images, _ = prepare_captures(used, intr, cfg.work_image_size, max_pixels=cfg.polish_pixels, seed=cfg.seed + 1)
+    renderer = mean_field(ensemble) if cfg.model == "mean-field" else ensemble
+    starts = start_vectors(cfg.n_starts, np.random.default_rng(cfg.seed))
     t_all = time.perf_counter()
-    jobs = [(name, k) for name in optimisers for k in (range(len(starts)) if name != "adam" else [0])]
-    with torch_threads(threads):
-        runs = [_one_run(renderer, images, wintr, T_nom, loss, n_samples, name, starts[k], k, max_evals, adam_steps)
-                for name, k in tqdm(jobs, desc="reacquire", disable=not progress, leave=False)]
+    jobs = [(name, k) for name in cfg.optimisers for k in (range(len(starts)) if name != "adam" else [0])]
+
+    def loss_on(imgs: list[_Image]) -> PoseLoss:
+        return PoseLoss(renderer, imgs, wintr, T_nom, cfg.loss, cfg.n_samples)
+
+    with torch_threads(cfg.threads):
+        referee = loss_on(ref_images)
+        runs = [_one_run(loss_on(images), referee, cfg, name, starts[k], k)
+                for name, k in track(jobs, desc="reacquire", enabled=progress)]
+        if cfg.polish_steps > 0:
+            best = min(runs, key=lambda r: r.loss)
+            runs.append(_one_run(loss_on(ref_images), referee, cfg, "polish", x_from_pose(best.T_world_obj, T_nom),
+                                 best.start))
     best = min(runs, key=lambda r: r.loss)
-    return Recovery(best.T_world_obj, best.loss, runs, time.perf_counter() - t_all, multi, loss)
+    per_image = best.loss / len(images)
+    ok = per_image <= cfg.max_loss
+    reason = "ok" if ok else (f"the best pose leaves a {cfg.loss} loss of {per_image:.4f} per image (more than "
+                              f"max_loss {cfg.max_loss}): the captures match the model at no pose found; "
+                              "re-capture, or recover from another nominal pose")
+    return Recovery(ok, reason, best.T_world_obj, best.loss, runs, time.perf_counter() - t_all, cfg.multi,
+                    cfg.loss, len(images))

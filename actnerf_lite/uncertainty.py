@@ -32,12 +32,10 @@ import numpy as np
 import torch
 
 from actnerf_lite.cameras import Intrinsics
+from actnerf_lite.configs import MEASURES
 from actnerf_lite.ensemble import EnsembleRender
 from actnerf_lite.geometry import check_finite_pose, fibonacci_sphere, look_at, uniform_sphere
 
-#: The uncertainty measures; see the module docstring.
-KINDS: tuple[str, ...] = ("rgb", "depth", "entropy", "epistemic", "total")
-_MASKED_KINDS = ("entropy", "epistemic", "total")
 _NEEDS_WEIGHTS = ("entropy",)
 
 
@@ -47,35 +45,35 @@ class UncertaintyResult:
 
     maps: np.ndarray
     scores: np.ndarray
-    kind: str = "rgb"
+    measure: str = "rgb"
 
     def normalised(self, norm: float) -> "UncertaintyResult":
         """The same result divided by a normaliser (see :func:`normaliser`)."""
         if not (np.isfinite(norm) and norm > 0):
             raise ValueError(f"the normaliser must be a positive number, got {norm}")
-        return UncertaintyResult(self.maps / norm, self.scores / norm, self.kind)
+        return UncertaintyResult(self.maps / norm, self.scores / norm, self.measure)
 
 
-def check_kind(kind: str) -> str:
-    """Validate an uncertainty kind."""
-    if kind not in KINDS:
-        raise ValueError(f"unknown uncertainty kind {kind!r}: choose one of {', '.join(KINDS)}")
-    return kind
+def check_measure(measure: str) -> str:
+    """Validate an uncertainty measure."""
+    if measure not in MEASURES:
+        raise ValueError(f"unknown uncertainty measure {measure!r}: choose one of {', '.join(MEASURES)}")
+    return measure
 
 
-def pixel_uncertainty(render: EnsembleRender, kind: str = "rgb",
+def pixel_uncertainty(render: EnsembleRender, measure: str = "rgb",
                       mask: torch.Tensor | np.ndarray | None = None) -> torch.Tensor:
     """Per-pixel uncertainty (B, H, W) of an ensemble render (see the module docstring).
 
-    ``mask`` (B, H, W) or (H, W), bool: the object's pixels, used by the masked kinds; None means
+    ``mask`` (B, H, W) or (H, W), bool: the object's pixels, used by the masked measures; None means
     the model's own mask (mean opacity > 0.5).
     """
-    check_kind(kind)
-    if kind == "rgb":
+    check_measure(measure)
+    if measure == "rgb":
         return render.rgb_variance
-    if kind == "depth":
+    if measure == "depth":
         return render.depth_variance
-    if kind == "entropy":
+    if measure == "entropy":
         if render.weights is None:
             raise ValueError("entropy needs the ray weights: render with with_weights=True")
         w = render.weights.mean(0).clamp_min(0.0)  # ensemble-mean termination weights (B, H, W, N)
@@ -85,7 +83,7 @@ def pixel_uncertainty(render: EnsembleRender, kind: str = "rgb",
         u = -(p * torch.log(p.clamp_min(1e-12))).sum(-1)
     else:
         u = 1.0 - render.opacity.mean(0).clamp(0.0, 1.0)
-        if kind == "total":
+        if measure == "total":
             u = u + render.rgb_variance
     if mask is None:
         m = render.opacity.mean(0) > 0.5
@@ -98,16 +96,16 @@ def pixel_uncertainty(render: EnsembleRender, kind: str = "rgb",
     return u * m
 
 
-def pose_uncertainty(ensemble, poses_obj: np.ndarray, intr: Intrinsics, kind: str = "rgb",
+def pose_uncertainty(ensemble, poses_obj: np.ndarray, intr: Intrinsics, measure: str = "rgb",
                      mask: np.ndarray | None = None, chunk: int = 64,
                      n_samples: int | None = None) -> UncertaintyResult:
     """Uncertainty heat maps and scores (eq. 5: the sum over a pose's rays) for camera-to-object
     poses (N, 4, 4) or (4, 4), rendered at ``intr`` with ``n_samples`` samples per ray.
 
     Candidate scoring is fast at low resolution (16-24 px) and with 24-32 samples; ``chunk`` poses
-    are rendered at a time. ``mask`` (N, H, W) selects the object's pixels for the masked kinds.
+    are rendered at a time. ``mask`` (N, H, W) selects the object's pixels for the masked measures.
     """
-    check_kind(kind)
+    check_measure(measure)
     poses = check_finite_pose(poses_obj, "poses_obj").reshape(-1, 4, 4)
     if len(poses) == 0:
         raise ValueError("pose_uncertainty: no poses given")
@@ -116,11 +114,11 @@ def pose_uncertainty(ensemble, poses_obj: np.ndarray, intr: Intrinsics, kind: st
     maps = []
     for i in range(0, len(poses), chunk):
         render = ensemble.render(poses[i:i + chunk], intr, n_samples=n_samples,
-                                 with_weights=kind in _NEEDS_WEIGHTS)
+                                 with_weights=measure in _NEEDS_WEIGHTS)
         m = None if mask is None else mask[i:i + chunk]
-        maps.append(pixel_uncertainty(render, kind, m).detach().cpu().numpy().astype(np.float64))
+        maps.append(pixel_uncertainty(render, measure, m).detach().cpu().numpy().astype(np.float64))
     maps_np = np.concatenate(maps)
-    return UncertaintyResult(maps_np, maps_np.sum(axis=(1, 2)), kind)
+    return UncertaintyResult(maps_np, maps_np.sum(axis=(1, 2)), measure)
 
 
 def sphere_poses(n: int, radius: float, seed: int | None = 0) -> np.ndarray:
@@ -140,25 +138,25 @@ def default_radius(ensemble) -> float:
     return max(0.15, 3.0 * float(ensemble.half_size))
 
 
-def normaliser(ensemble, intr: Intrinsics, kind: str = "rgb", n: int = 64, seed: int | None = 0,
+def normaliser(ensemble, intr: Intrinsics, measure: str = "rgb", n: int = 64, seed: int | None = 0,
                radius: float | None = None, n_samples: int | None = None) -> float:
     """Mean uncertainty score over ``n`` poses on a sphere of ``radius`` around the object (default
     :func:`default_radius`), with the same intrinsics and samples as the scores it normalises."""
     radius = default_radius(ensemble) if radius is None else radius
-    scores = pose_uncertainty(ensemble, sphere_poses(n, radius, seed), intr, kind, n_samples=n_samples).scores
+    scores = pose_uncertainty(ensemble, sphere_poses(n, radius, seed), intr, measure, n_samples=n_samples).scores
     norm = float(scores.mean())
     if not (np.isfinite(norm) and norm > 0):
-        raise ValueError(f"the model's mean {kind} uncertainty over the sphere is {norm}: "
+        raise ValueError(f"the model's mean {measure} uncertainty over the sphere is {norm}: "
                          "nothing to normalise by (is the ensemble empty or all members identical?)")
     return norm
 
 
-def normalised_uncertainty(ensemble, poses_obj: np.ndarray, intr: Intrinsics, kind: str = "rgb",
+def normalised_uncertainty(ensemble, poses_obj: np.ndarray, intr: Intrinsics, measure: str = "rgb",
                            norm: float | None = None, n: int = 64, seed: int | None = 0,
                            radius: float | None = None, n_samples: int | None = None,
                            mask: np.ndarray | None = None) -> UncertaintyResult:
     """:func:`pose_uncertainty` divided by :func:`normaliser` (computed unless ``norm`` is given),
     so that 1 means "as uncertain as an average view of this model"."""
     if norm is None:
-        norm = normaliser(ensemble, intr, kind, n, seed, radius, n_samples)
-    return pose_uncertainty(ensemble, poses_obj, intr, kind, mask=mask, n_samples=n_samples).normalised(norm)
+        norm = normaliser(ensemble, intr, measure, n, seed, radius, n_samples)
+    return pose_uncertainty(ensemble, poses_obj, intr, measure, mask=mask, n_samples=n_samples).normalised(norm)

@@ -7,15 +7,19 @@ import numpy as np
 import pytest
 import torch
 
+from actnerf_lite.configs import GraspConfig
 from actnerf_lite.grasping import (
     MIN_OPACITY,
+    FeasibilityCheck,
     GraspCandidate,
     best_grasp,
     choose_feasible,
     grasp_score,
     measure_patches,
     prune,
+    workcell_check,
 )
+from actnerf_lite.sim.workcell import Workcell
 
 
 @pytest.fixture(scope="module")
@@ -25,7 +29,7 @@ def run(rubiks_sphere):
 
 @pytest.fixture(scope="module")
 def result(run):
-    return best_grasp(run.ensemble, run.obj.height)
+    return best_grasp(run.ensemble, obj_height=run.obj.height)
 
 
 def _probe(result, **change) -> GraspCandidate:
@@ -79,17 +83,19 @@ def test_score_falls_when_depth_variance_rises(run, result):
 
 
 def test_height_estimated_from_the_model(run):
-    est = best_grasp(run.ensemble, None, n_angles=4)
+    est = best_grasp(run.ensemble, GraspConfig(n_angles=4))
     assert est.height == pytest.approx(run.obj.height, abs=0.012)
 
 
 def test_bad_inputs(run):
     with pytest.raises(ValueError, match="obj_height"):
-        best_grasp(run.ensemble, -0.1)
+        best_grasp(run.ensemble, obj_height=-0.1)
     with pytest.raises(ValueError, match="obj_height"):
-        best_grasp(run.ensemble, float("nan"))
+        best_grasp(run.ensemble, obj_height=float("nan"))
     with pytest.raises(ValueError, match="threshold"):
-        best_grasp(run.ensemble, 0.05, threshold=float("nan"))
+        best_grasp(run.ensemble, GraspConfig(threshold=float("nan")), obj_height=0.05)
+    with pytest.raises(ValueError, match="n_views must be >= 1"):
+        best_grasp(run.ensemble, GraspConfig(n_views=0), obj_height=0.05)
     assert np.isfinite(grasp_score(0.0, 0.0))
 
 
@@ -97,14 +103,34 @@ def test_choose_feasible_skips_grasps_the_robot_cannot_execute(result):
     first = result.best
     calls = []
 
-    def feasible(grasp) -> str:
+    def feasible(grasp) -> FeasibilityCheck:
         calls.append(grasp)
-        return "out of reach" if np.allclose(grasp.center_obj, first.center) else ""
+        if np.allclose(grasp.center_obj, first.center):
+            return FeasibilityCheck(False, "out of reach")
+        return FeasibilityCheck(True, "ok")
 
     chosen = choose_feasible(result, feasible)
     assert chosen.best is not None and chosen.best is not first
     assert chosen.best is result.candidates[1] and len(calls) == 2
+    assert chosen.plan is not None and chosen.plan.ok
     assert (first, "reach: out of reach") in chosen.pruned and first not in chosen.candidates
-    assert result.best is first  # the input is left alone
-    none = choose_feasible(result, lambda g: "no", max_checks=3)
-    assert none.best is None and not none.flip_possible and none.prune_counts["reach"] == 3
+    assert result.best is first and result.plan is None  # the input is left alone
+    none = choose_feasible(result, lambda g: FeasibilityCheck(False, "no"), max_checks=3)
+    assert none.best is None and not none.flip_possible and none.prune_counts["reach"] == 3 and none.plan is None
+
+
+def test_workcell_check_plans_the_flip_of_the_chosen_grasp(run, result):
+    wc = Workcell("rubiks", seed=0, image_size=32)
+    try:
+        chosen = choose_feasible(result, workcell_check(wc))
+        assert chosen.best is not None and chosen.plan.ok and chosen.plan.reason == "ok"
+        T = chosen.plan.T_world_obj_intended  # the object after the flip: turned over, on the table
+        T_before = wc.believed_object_pose
+        assert T[:3, 2] @ T_before[:3, 2] == pytest.approx(-1.0, abs=1e-6)
+        assert T[2, 3] == pytest.approx(T_before[2, 3], abs=0.005)
+        wide = GraspCandidate(chosen.best.center.copy(), chosen.best.closing_axis.copy(),
+                              chosen.best.approach.copy(), 0.09, chosen.best.contacts.copy())
+        answer = workcell_check(wc)(wide.to_sim_grasp())  # wider than the gripper opens
+        assert not answer.ok and "opening" in answer.reason
+    finally:
+        wc.close()

@@ -1,6 +1,9 @@
-"""Pose re-acquisition (issue 5): recovery of a known perturbation, combined vs single optimisers,
-bad inputs. One small, well-fitted fixture model (views over the whole sphere)."""
+"""Pose re-acquisition: recovery of a known perturbation against the true pose, what "combined"
+buys, Adam's descent, the loop preset, the settings and bad inputs. One small, well-fitted
+fixture model (views over the whole sphere)."""
 from __future__ import annotations
+
+from dataclasses import replace
 
 import numpy as np
 import pytest
@@ -8,19 +11,28 @@ from scipy.spatial.transform import Rotation
 
 from actnerf_lite import geometry as geo
 from actnerf_lite.cameras import Intrinsics
-from actnerf_lite.experiments import recovery_cameras, render_captures
+from actnerf_lite.configs import RecoveryConfig
+from actnerf_lite.experiments import LOOSE, TIGHT, recovery_cameras, render_captures
 from actnerf_lite.pose_recovery import PoseLoss, mean_field, pose_from_x, prepare_captures, reacquire, x_from_pose
 from actnerf_lite.views import GroundTruthRenderer
+
+AXIS = np.array([0.2, 0.3, 1.0]) / np.linalg.norm([0.2, 0.3, 1.0])
+
+
+def turned(T: np.ndarray, deg: float, shift_m) -> np.ndarray:
+    """``T`` turned by ``deg`` about AXIS (world axes, about its own centre) and shifted."""
+    R = Rotation.from_rotvec(np.radians(deg) * AXIS).as_matrix() @ T[:3, :3]
+    return geo.make_pose(R, T[:3, 3] + np.asarray(shift_m, float))
 
 
 @pytest.fixture(scope="module")
 def problem(rubiks_sphere):
-    """A fitted rubiks model, a nominal pose, the true pose 5 deg and 1 cm away, 4 captures."""
+    """A fitted rubiks model, a nominal pose, the true pose 10 deg and 2 cm away (twice the loose
+    bound), 4 ground-truth captures of the object at the true pose."""
     run = rubiks_sphere
     intr = Intrinsics(64, 64, run.intr.fovy_deg)  # captures at 64 px: 5 deg is ~1 px on a 5.7 cm cube
     T_nom = geo.make_pose(np.eye(3), [0.0, 0.0, 0.43])
-    R = Rotation.from_rotvec(np.radians(5.0) * np.array([0.2, 0.3, 1.0]) / np.linalg.norm([0.2, 0.3, 1.0]))
-    T_true = geo.make_pose(R.as_matrix(), T_nom[:3, 3] + np.array([0.006, -0.008, 0.0]))
+    T_true = turned(T_nom, 10.0, [0.012, -0.016, 0.0])
     cams = recovery_cameras(T_nom[:3, 3], run.obj.view_radius, 4)
     with GroundTruthRenderer(run.obj, intr) as renderer:
         caps = render_captures(renderer, T_true, cams)
@@ -30,37 +42,90 @@ def problem(rubiks_sphere):
 @pytest.fixture(scope="module")
 def recovery(problem):
     run, intr, T_nom, _, caps = problem
-    return reacquire(run.ensemble, caps, intr, T_nom, n_starts=1, max_evals=100, seed=0)
+    return reacquire(run.ensemble, caps, intr, T_nom, RecoveryConfig(n_starts=1, max_evals=100))
 
 
-def test_known_perturbation_recovered_within_tight_bound(problem, recovery):
+def test_a_large_perturbation_is_recovered_within_the_tight_bound(problem, recovery):
     _, _, T_nom, T_true, _ = problem
-    assert geo.pose_error(T_nom, T_true)[0] == pytest.approx(5.0, abs=1e-6)
+    start_rot, start_trans = geo.pose_error(T_nom, T_true)
+    assert start_rot == pytest.approx(10.0, abs=1e-6) and start_trans == pytest.approx(0.02)
+    assert start_rot >= 2 * LOOSE[0] - 1e-9 and start_trans >= 2 * LOOSE[1] - 1e-9
     rot, trans = geo.pose_error(recovery.T_world_obj, T_true)
-    assert rot < 2.0 and trans < 0.005, (rot, trans)
+    assert rot < TIGHT[0] and trans < TIGHT[1], (rot, trans)
+    assert recovery.ok and recovery.reason == "ok"
 
 
-def test_combined_is_never_worse_than_any_single_optimiser(recovery):
-    assert {r.optimiser for r in recovery.runs} == {"nelder-mead", "cobyla", "powell"}
-    assert len(recovery.runs) == 3 * 2  # nominal + 1 perturbed start each
-    for name in ("nelder-mead", "cobyla", "powell"):
-        assert recovery.loss <= recovery.best_of(name).loss
-    assert all(r.n_evals > 0 and r.seconds > 0 and len(r.trace) == r.n_evals for r in recovery.runs)
+def test_combined_beats_every_single_optimiser_against_the_truth(problem, recovery):
+    _, _, _, T_true, _ = problem
+    assert {r.optimiser for r in recovery.runs} == {"nelder-mead", "cobyla", "powell", "polish"}
+    members = [r for r in recovery.runs if r.optimiser != "polish"]
+    assert len(members) == 3 * 2  # nominal + 1 perturbed start each
+    rot, trans = geo.pose_error(recovery.T_world_obj, T_true)
+    for r in members:  # the gradient polish of the best run lands closer to the truth than any run
+        r_rot, r_trans = geo.pose_error(r.T_world_obj, T_true)
+        assert rot < r_rot, (r.optimiser, r.start, rot, r_rot)
+        assert trans <= r_trans + 0.0005, (r.optimiser, r.start, trans, r_trans)
+    assert all(r.n_evals > 0 and len(r.trace) == r.n_evals for r in recovery.runs)
 
 
-def test_true_pose_scores_better_than_nominal_and_adam_runs(problem):
+def test_adam_lowers_the_pose_error_from_a_perturbed_start(problem):
+    run, intr, _, T_true, caps = problem
+    T_start = turned(T_true, -5.0, [-0.006, 0.008, 0.0])  # 5 deg and 1 cm from the truth
+    start = geo.pose_error(T_start, T_true)
+    rec = reacquire(run.ensemble, caps, intr, T_start, RecoveryConfig(optimisers=("adam",), polish_steps=0))
+    assert [r.optimiser for r in rec.runs] == ["adam"] and rec.runs[0].n_evals == RecoveryConfig().adam_steps
+    rot, trans = geo.pose_error(rec.T_world_obj, T_true)
+    assert rot < 0.5 * start[0] and trans < 0.5 * start[1], (start, rot, trans)
+
+
+def test_the_loop_preset_is_cheaper_and_recovers_within_the_loose_bound(problem, recovery):
+    run, intr, T_nom, T_true, caps = problem
+    rec = reacquire(run.ensemble, caps, intr, T_nom, RecoveryConfig.loop())
+    assert rec.n_evals < 0.5 * recovery.n_evals
+    rot, trans = geo.pose_error(rec.T_world_obj, T_true)
+    assert rot < LOOSE[0] and trans < LOOSE[1], (rot, trans)
+
+
+def test_single_image_uses_the_first_capture_only(problem):
+    run, intr, T_nom, _, caps = problem
+    cfg = RecoveryConfig(optimisers=("powell",), n_starts=0, max_evals=5, polish_steps=0, multi=False)
+    single = reacquire(run.ensemble, caps, intr, T_nom, cfg)
+    alone = reacquire(run.ensemble, caps[:1], intr, T_nom, replace(cfg, multi=True))
+    assert not single.multi and single.n_images == 1
+    np.testing.assert_allclose(single.T_world_obj, alone.T_world_obj)
+
+
+def test_true_pose_scores_better_than_nominal(problem):
     run, intr, T_nom, T_true, caps = problem
     images, wintr = prepare_captures(caps, intr, 64, max_pixels=256)
     f = PoseLoss(mean_field(run.ensemble), images, wintr, T_nom)
     assert f.pose_loss(T_true) < f.pose_loss(T_nom)
-    rec = reacquire(run.ensemble, caps, intr, T_nom, optimisers=("adam",), adam_steps=5, multi=False)
-    assert len(rec.runs) == 1 and rec.runs[0].n_evals == 5 and not rec.multi
+
+
+def test_captures_that_match_no_pose_are_not_ok(problem):
+    run, intr, T_nom, _, caps = problem
+    wrong = [(np.where(m[..., None], 1.0 - rgb, rgb), m, T) for rgb, m, T in caps]  # colours inverted
+    rec = reacquire(run.ensemble, wrong, intr, T_nom, RecoveryConfig(optimisers=("powell",), n_starts=0,
+                                                                     max_evals=20, polish_steps=0))
+    assert not rec.ok and "re-capture" in rec.reason
+    assert rec.loss_per_image > RecoveryConfig().max_loss
 
 
 def test_search_vector_round_trip():
     T_nom = geo.make_pose(Rotation.from_euler("xyz", [180, 0, 30], degrees=True).as_matrix(), [0.1, 0.2, 0.5])
     x = np.array([0.3, -1.2, 0.5, 0.4, -0.7, 2.0])
     np.testing.assert_allclose(x_from_pose(pose_from_x(x, T_nom), T_nom), x, atol=1e-9)
+
+
+def test_settings_are_taken_as_given(problem):
+    run, intr, T_nom, _, caps = problem
+    cfg = RecoveryConfig(optimisers=("nelder-mead",), n_starts=0, max_evals=7, polish_steps=0)
+    rec = reacquire(run.ensemble, caps, intr, T_nom, cfg)
+    assert [r.optimiser for r in rec.runs] == ["nelder-mead"]  # 0 polish steps: no polish (not "the default")
+    for bad, match in ((dict(max_evals=0), "max_evals must be >= 1"), (dict(n_starts=-1), "n_starts must be >= 0"),
+                       (dict(optimisers=()), "at least one optimiser"), (dict(model="nerf"), "model must be")):
+        with pytest.raises(ValueError, match=match):
+            reacquire(run.ensemble, caps, intr, T_nom, RecoveryConfig(**bad))
 
 
 def test_bad_inputs_raise_clear_errors(problem):
@@ -78,8 +143,8 @@ def test_bad_inputs_raise_clear_errors(problem):
     with pytest.raises(ValueError, match="NaN"):
         reacquire(ens, caps, intr, bad)
     with pytest.raises(ValueError, match="unknown optimiser"):
-        reacquire(ens, caps, intr, T_nom, optimisers=("bfgs",))
+        reacquire(ens, caps, intr, T_nom, RecoveryConfig(optimisers=("bfgs",)))
     with pytest.raises(ValueError, match="unknown loss"):
-        reacquire(ens, caps, intr, T_nom, loss="ncc", max_evals=1, n_starts=0)
+        reacquire(ens, caps, intr, T_nom, RecoveryConfig(loss="ncc"))
     with pytest.raises(ValueError, match="empty mask"):
         reacquire(ens, [(caps[0][0], np.zeros_like(caps[0][1]), caps[0][2])], intr, T_nom)

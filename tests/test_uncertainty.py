@@ -47,22 +47,22 @@ def test_rgb_score_is_eq_3_to_5_by_hand(run, poses):
     assert res.maps.shape == (6, 12, 12) and res.scores.shape == (6,)
 
 
-@pytest.mark.parametrize("kind", unc.KINDS)
-def test_every_kind_gives_maps_and_scores(run, poses, kind):
-    res = unc.pose_uncertainty(run.ensemble, poses, INTR, kind, n_samples=24, chunk=4)
+@pytest.mark.parametrize("measure", unc.MEASURES)
+def test_every_measure_gives_maps_and_scores(run, poses, measure):
+    res = unc.pose_uncertainty(run.ensemble, poses, INTR, measure, n_samples=24, chunk=4)
     assert res.maps.shape == (6, 12, 12) and np.all(np.isfinite(res.maps)) and np.all(res.maps >= 0)
     np.testing.assert_allclose(res.scores, res.maps.sum((1, 2)))
     assert res.scores.max() > 0
 
 
-@pytest.mark.parametrize("kind", ["entropy", "epistemic", "total"])
-def test_masked_kinds_are_zero_outside_the_mask(run, poses, kind):
+@pytest.mark.parametrize("measure", ["entropy", "epistemic", "total"])
+def test_masked_measures_are_zero_outside_the_mask(run, poses, measure):
     mask = np.zeros((6, 12, 12), bool)
     mask[:, 3:9, 3:9] = True
-    res = unc.pose_uncertainty(run.ensemble, poses, INTR, kind, mask=mask, n_samples=24)
+    res = unc.pose_uncertainty(run.ensemble, poses, INTR, measure, mask=mask, n_samples=24)
     assert np.all(res.maps[~mask] == 0)
     # without a mask, the model's own opacity decides: empty background pixels contribute 0
-    own = unc.pose_uncertainty(run.ensemble, poses, INTR, kind, n_samples=24)
+    own = unc.pose_uncertainty(run.ensemble, poses, INTR, measure, n_samples=24)
     op = run.ensemble.render(poses, INTR, n_samples=24).opacity.mean(0).numpy()
     assert np.all(own.maps[op <= 0.5] == 0)
 
@@ -95,7 +95,7 @@ def test_normaliser_is_the_mean_over_the_sphere(run):
 
 
 def test_bad_inputs(run, poses):
-    with pytest.raises(ValueError, match="unknown uncertainty kind"):
+    with pytest.raises(ValueError, match="unknown uncertainty measure"):
         unc.pose_uncertainty(run.ensemble, poses, INTR, "variance")
     with pytest.raises(ValueError, match="no poses"):
         unc.pose_uncertainty(run.ensemble, np.zeros((0, 4, 4)), INTR)

@@ -94,7 +94,7 @@ def run(args: argparse.Namespace) -> dict:
     r0 = run_.obj.view_radius
     cands = look_at(sample_shell(300, 0.8 * r0, 1.2 * r0, rng))
     small = Intrinsics(32, 32, run_.intr.fovy_deg)
-    score_s = _time(lambda: pose_uncertainty(ens, cands, small, kind="rgb", n_samples=PlannerConfig().score_samples), 1)
+    score_s = _time(lambda: pose_uncertainty(ens, cands, small, "rgb", n_samples=PlannerConfig().score_samples), 1)
     result = {
         "object": run_.obj.name,
         "res": res,

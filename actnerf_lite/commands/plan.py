@@ -1,4 +1,10 @@
-"""``python -m actnerf_lite plan``: fit an ensemble on given views and run one next-best-action decision."""
+"""``python -m actnerf_lite plan``: fit an ensemble on given views and run one next-best-action decision.
+
+With flips allowed, the flip on offer is the real one: the best grasp of the partial model that the
+workcell's flip planner can execute (:func:`actnerf_lite.grasping.best_grasp` with
+:func:`~actnerf_lite.grasping.workcell_check`), and the planner's Flip branch sees the object at
+that flip's intended pose.
+"""
 from __future__ import annotations
 
 import argparse
@@ -6,24 +12,35 @@ import time
 
 import numpy as np
 
+from actnerf_lite.configs import MEASURES, REFINEMENTS, PlannerConfig, default_text
+
 HELP = "fit an ensemble on training views and choose the next-best action (move or flip) once"
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--object", default="cheezit", help="basket, cheezit, mug, rubiks or spam")
-    p.add_argument("--train-views", default="top", choices=["top", "hemisphere", "sphere"],
+    p.add_argument("--view-set", default="top", choices=["top", "hemisphere", "sphere"],
                    help="where the training cameras are (default: top, the bottom never seen)")
     p.add_argument("--views", type=int, default=None, help="number of training views (default 30, fast 12)")
-    p.add_argument("--steps", type=int, default=None, help="training steps (default: the fit's time budget)")
-    p.add_argument("--seconds", type=float, default=None, help="training seconds")
-    p.add_argument("--allow-flip", action="store_true", help="consider the Flip branch")
-    p.add_argument("--no-grasp", action="store_true",
-                   help="pretend no grasp passes the threshold (flip impossible)")
-    p.add_argument("--lam", type=float, default=1.0, help="lambda of L = lambda Gamma - U")
-    p.add_argument("--flip-cost", type=float, default=None, help="alpha_3 (default 1.0)")
-    p.add_argument("--candidates", type=int, default=None, help="n candidate poses (default 300, fast 64)")
-    p.add_argument("--k", type=int, default=None, help="diverse candidates refined (default 10, fast 4)")
-    p.add_argument("--refine", default="pattern", choices=["pattern", "gradient", "none"])
+    p.add_argument("--steps", type=int, default=None, help="training steps (default: the fit's budget)")
+    p.add_argument("--flip", action=argparse.BooleanOptionalAction, default=PlannerConfig.allow_flip,
+                   help="search the Flip branch when a grasp passes the threshold "
+                        f"(default {'--flip' if PlannerConfig.allow_flip else '--no-flip'})")
+    p.add_argument("--lam", type=float, default=PlannerConfig.lam,
+                   help=f"lambda of L = lambda Gamma - U ({default_text(PlannerConfig, 'lam')})")
+    p.add_argument("--flip-cost", type=float, default=PlannerConfig.flip_cost,
+                   help=f"alpha_3, the cost of a flip ({default_text(PlannerConfig, 'flip_cost')})")
+    p.add_argument("--measure", default=PlannerConfig.measure,
+                   choices=MEASURES,
+                   help=f"uncertainty measure ({default_text(PlannerConfig, 'measure')})")
+    p.add_argument("--candidates", type=int, default=None,
+                   help=f"candidate poses per branch ({default_text(PlannerConfig, 'n_candidates')})")
+    p.add_argument("--k", type=int, default=None,
+                   help=f"diverse candidates refined ({default_text(PlannerConfig, 'k')})")
+    p.add_argument("--score-image-size", type=int, default=None,
+                   help=f"pixels per side of the candidate renders ({default_text(PlannerConfig, 'score_image_size')})")
+    p.add_argument("--refine", default=PlannerConfig.refine, choices=REFINEMENTS,
+                   help=f"local refinement ({default_text(PlannerConfig, 'refine')})")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--threads", type=int, default=None,
                    help="torch threads (default: torch's own choice; the kit waits passively, "
@@ -31,11 +48,19 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--json", action="store_true", help="print the result as one JSON object")
 
 
+def planner_config(args: argparse.Namespace) -> PlannerConfig:
+    """The :class:`PlannerConfig` of the command line (unset sizes keep their defaults)."""
+    given = {"n_candidates": args.candidates, "k": args.k, "score_image_size": args.score_image_size}
+    return PlannerConfig(lam=args.lam, flip_cost=args.flip_cost, allow_flip=args.flip, measure=args.measure,
+                         refine=args.refine, **{k: v for k, v in given.items() if v is not None})
+
+
 def run(args: argparse.Namespace) -> dict:
     import torch
 
     from actnerf_lite import planning as pl
     from actnerf_lite.geometry import elevation_deg
+    from actnerf_lite.grasping import best_grasp, workcell_check
     from actnerf_lite.objects import OBJECT_NAMES
     from actnerf_lite.sim.workcell import Workcell
     from actnerf_lite.training import fit_object
@@ -48,32 +73,37 @@ def run(args: argparse.Namespace) -> dict:
         if args.threads < 1:
             raise ValueError("--threads must be >= 1")
         torch.set_num_threads(args.threads)
+    cfg = pl.check_config(planner_config(args))
     t0 = time.perf_counter()
-    fit = fit_object(args.object, kind=args.train_views, n_views=args.views, steps=args.steps,
-                     seconds=args.seconds, seed=args.seed, n_validation=4, progress=not args.json)
+    fit = fit_object(args.object, kind=args.view_set, n_views=args.views, steps=args.steps,
+                     seed=args.seed, n_validation=4, progress=not args.json)
+    fit.renderer.close()
     fit_s = time.perf_counter() - t0
+    out = {"object": args.object, "view_set": args.view_set, "views": len(fit.dataset),
+           "fit_steps": fit.report.steps, "fit_seconds": round(fit_s, 2)}
     wc = Workcell(args.object, seed=args.seed)
     try:
         t1 = time.perf_counter()
         wc.reach_map()  # computed once per object and cached; not part of a decision
-        reach_s = time.perf_counter() - t1
-        state = pl.RobotState.from_workcell(wc, flip_possible=not args.no_grasp)
-        cfg = pl.PlannerConfig(refine=args.refine)
-        action = pl.next_action(fit.ensemble, state, wc.intr, allow_flip=args.allow_flip,
-                                flip_possible=not args.no_grasp, lam=args.lam, n_candidates=args.candidates,
-                                k=args.k, seed=args.seed, dataset=fit.dataset, config=cfg,
-                                flip_cost=pl.FLIP_COST if args.flip_cost is None else args.flip_cost)
+        out["reach_map_seconds"] = round(time.perf_counter() - t1, 2)
+        flip_pose = None
+        if cfg.allow_flip:
+            t1 = time.perf_counter()
+            grasp = best_grasp(fit.ensemble, feasible=workcell_check(wc))
+            out["grasp_seconds"] = round(time.perf_counter() - t1, 2)
+            out["grasp_score"] = grasp.best.score if grasp.best is not None else None
+            out["flip_possible"] = grasp.flip_possible
+            if grasp.flip_possible:
+                flip_pose = grasp.plan.T_world_obj_intended
+        state = pl.RobotState.from_workcell(wc, flip_pose=flip_pose)
+        action = pl.next_action(fit.ensemble, state, wc.intr, cfg, seed=args.seed, dataset=fit.dataset)
     finally:
         wc.close()
-    out = {"object": args.object, "train_views": args.train_views, "views": len(fit.dataset),
-           "fit_steps": fit.report.steps, "fit_seconds": round(fit_s, 2),
-           "reach_map_seconds": round(reach_s, 2)}
     out.update(action.summary())
     out["elevation_deg"] = float(elevation_deg(action.T_obj_cam[None, :3, 3])[0])
     out["seconds_per_decision"] = out.pop("seconds")
     if action.notes:
         out["notes"] = "; ".join(action.notes)
-    out["pose_obj"] = np.round(action.T_obj_cam, 4).tolist() if args.json else None
-    if out["pose_obj"] is None:
-        out.pop("pose_obj")
+    if args.json:
+        out["pose_obj"] = np.round(action.T_obj_cam, 4).tolist()
     return out

@@ -4,6 +4,9 @@ from __future__ import annotations
 
 import argparse
 import os
+from dataclasses import fields
+
+from actnerf_lite.configs import Table3Config, default_text
 
 #: The tables ``reproduce`` knows: name -> one-line help (the functions live in
 #: :data:`actnerf_lite.experiments.TABLES`, imported only when one runs).
@@ -20,8 +23,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--objects", nargs="+", default=None, metavar="NAME",
                         help="objects to use (default: all five; fast: cheezit)")
     parser.add_argument("--out", default="results", help="output folder (default: results)")
-    parser.add_argument("--cases", type=int, default=None, help="cases per object (default 30; fast 3)")
-    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--cases", type=int, default=None,
+                        help=f"cases per object (table3; {default_text(Table3Config, 'n_cases')})")
+    parser.add_argument("--seed", type=int, default=None, help=f"seed ({default_text(Table3Config, 'seed')})")
     parser.add_argument("--json", action="store_true", help="print the result as one JSON object")
 
 
@@ -30,9 +34,14 @@ def run(args: argparse.Namespace) -> dict:
         os.environ["ACTNERF_FAST"] = "1"
     from actnerf_lite.experiments import TABLES
 
-    fn, _ = TABLES[args.table]
-    result = fn(objects=tuple(args.objects) if args.objects else None, n_cases=args.cases,
-                out_dir=args.out, seed=args.seed)
+    fn, config_cls = TABLES[args.table]
+    given = {"n_cases": args.cases, "seed": args.seed}
+    names = {f.name for f in fields(config_cls)}
+    unused = sorted(k for k, v in given.items() if v is not None and k not in names)
+    if unused:
+        raise ValueError(f"{args.table} has no setting {', '.join(unused)}")
+    config = config_cls(**{k: v for k, v in given.items() if v is not None})
+    result = fn(objects=tuple(args.objects) if args.objects else None, config=config, out_dir=args.out)
     if not getattr(args, "json", False):
         for key in ("rows", "per_object"):
             result.pop(key, None)
