@@ -16,6 +16,7 @@ from actnerf_lite.config import GLBackendError, check_mujoco_gl
 
 #: command name -> module under actnerf_lite.commands
 COMMANDS = {
+    "run": "run",
     "fit": "fit",
     "bench": "bench",
     "workcell": "workcell",
@@ -66,7 +67,7 @@ def main(argv: list[str] | None = None) -> int:
     try:
         check_mujoco_gl()
         result = args._module.run(args)
-    except (ValueError, FileNotFoundError, KeyError, GLBackendError) as exc:
+    except (ValueError, FileNotFoundError, FileExistsError, KeyError, GLBackendError) as exc:
         msg = exc.args[0] if isinstance(exc, KeyError) and exc.args else exc
         print(f"error: {msg}", file=sys.stderr)
         return 2

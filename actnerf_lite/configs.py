@@ -50,3 +50,39 @@ class PlannerConfig:
     grad_lr: float = 3e-3
     kind: str = "rgb"
     flip_axis: str = "x"
+
+
+@dataclass
+class LoopConfig:
+    """One active-learning run (paper IV, protocol of V-A): the object, the policy, the budgets.
+
+    Start: ``initial_views`` captures from seeded reachable upper-hemisphere poses, then
+    ``iterations`` iterations of: grasp check, decision, ``views_per_iteration`` captures (the
+    first at the chosen pose, the others at it perturbed by ``perturb_pos_m`` / ``perturb_rot_deg``,
+    as the authors' protocol does), warm-started training. Budgets are counts (steps,
+    iterations), so a seed gives the same run on a busy or a quiet machine; ``budget`` stops
+    before the action whose cost Gamma (eq. 8, alpha_3 per flip) would exceed it.
+    """
+
+    object: str = "cheezit"
+    policy: str = "ours"  # ours | random | furthest
+    flip: bool = True  # allow Flip() actions (at most max_flips of them)
+    iterations: int = field(default_factory=lambda: fast_or(20, 3))
+    seed: int = 0
+    budget: float | None = None  # cumulative Gamma; paper V-C: 2 without flip, 3 with
+    masks: str = "classical"  # "classical" segmenter or "sim" (the simulator's ids)
+    measure: str = "rgb"  # the uncertainty measure of ours (Table II)
+    initial_views: int = 5
+    views_per_iteration: int = 2
+    perturb_pos_m: float = 0.007
+    perturb_rot_deg: float = 3.0
+    image_size: int = field(default_factory=lambda: fast_or(64, 32))
+    members: int = 5
+    initial_steps: int = field(default_factory=lambda: fast_or(300, 40))
+    steps_per_iteration: int = field(default_factory=lambda: fast_or(40, 10))
+    eval_every: int = field(default_factory=lambda: fast_or(4, 0))  # 0: only the start and the end
+    n_validation: int = field(default_factory=lambda: fast_or(64, 16))
+    max_flips: int = 1
+    min_shell_radius: float = 0.25  # metres; the paper's 0.35 m framed 800 px images
+    recovery_views: int = 4
+    pose_noise: bool = False  # robustness studies: images from a pose 7 mm / 3 deg off the stored one

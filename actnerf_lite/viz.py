@@ -266,6 +266,10 @@ class SceneViewer:
             drawn.add(body)
         self._bodies = [(b, self._body_path(b)) for b in sorted(drawn) if b != 0]
 
+    def body_paths(self) -> list[tuple[int, str]]:
+        """(body id, meshcat path) of every drawn moving body (what an animation moves)."""
+        return list(self._bodies)
+
     def _default_eye(self, data: mujoco.MjData) -> np.ndarray:
         """An eye that sees every drawn geom but planes (floors) from the front right, above."""
         m = self.model

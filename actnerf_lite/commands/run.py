@@ -1,0 +1,100 @@
+"""``python -m actnerf_lite run``: one active-learning run in the workcell (the kit's main job)."""
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+
+from actnerf_lite.configs import LoopConfig
+
+HELP = "run the active-learning loop in the workcell: learn an object's NeRF by choosing views (and flipping it)"
+
+_DEFAULTS = LoopConfig()
+
+
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    d = _DEFAULTS
+    p.add_argument("--object", default=d.object,
+                   help=f"basket, cheezit, mug, rubiks, spam or a textured .obj (default {d.object})")
+    p.add_argument("--policy", default=d.policy, choices=["ours", "random", "furthest"],
+                   help=f"how the next view is chosen (default {d.policy})")
+    p.add_argument("--flip", action=argparse.BooleanOptionalAction, default=d.flip,
+                   help="allow the robot to flip the object once (default: yes)")
+    p.add_argument("--iterations", type=int, default=d.iterations,
+                   help=f"iterations after the start (default {d.iterations})")
+    p.add_argument("--seed", type=int, default=d.seed)
+    p.add_argument("--budget", type=float, default=d.budget,
+                   help="stop before the action that would take the cumulative cost Γ past this "
+                        "(paper: 2 without flip, 3 with)")
+    p.add_argument("--masks", default=d.masks, choices=["classical", "sim"],
+                   help="segment captures with the classical segmenter or take the simulator's ids")
+    p.add_argument("--measure", default=d.measure, choices=["rgb", "entropy", "epistemic", "total"],
+                   help="uncertainty measure of the 'ours' policy (Table II)")
+    p.add_argument("--steps-per-iteration", type=int, default=d.steps_per_iteration,
+                   help=f"training steps after each iteration (default {d.steps_per_iteration}; "
+                        f"start: {d.initial_steps})")
+    p.add_argument("--out", default=None, help="run folder (default runs/<object>_<policy>[_flip]_s<seed>)")
+    p.add_argument("--resume", action="store_true", help="continue the run in --out from its latest checkpoint")
+    p.add_argument("--json", action="store_true", help="print the final metrics as one JSON object on the last line")
+
+
+def _line(rec: dict, total: int) -> str:
+    k = rec["iteration"]
+    head = f"it {k:2d}/{total}"
+    if rec.get("kind") == "start":
+        body = f"start: {rec['views']} views"
+    else:
+        kind = rec.get("kind", "?")
+        body = (f"{kind:4s} {rec.get('arm', ''):5s} U {rec.get('U', float('nan')):6.3f} "
+                f"cost {rec.get('cumulative_cost', 0.0):5.2f}")
+        if "flip" in rec:
+            f = rec["flip"]
+            body += f"  flip {'ok' if f.get('ok') else 'FAILED'}"
+            if "true_rot_err_deg" in f:
+                body += f" (pose error {f['true_rot_err_deg']:.1f} deg / {1000 * f['true_pos_err_m']:.0f} mm)"
+    if "psnr" in rec:
+        q = rec["psnr"]
+        body += f"  PSNR {q['psnr']:5.2f} dB (exposed {q['psnr_exposed']:5.2f}, unexposed {q['psnr_unexposed']:5.2f})"
+    return f"{head} {body}  {sum(rec['seconds'].values()):5.1f} s"
+
+
+def run(args: argparse.Namespace) -> dict:
+    from dataclasses import replace
+
+    from actnerf_lite.loop import ActiveLearningLoop, default_run_dir
+    from actnerf_lite.progress import progress
+
+    cfg = replace(_DEFAULTS, object=args.object, policy=args.policy, flip=args.flip, iterations=args.iterations,
+                  seed=args.seed, budget=args.budget, masks=args.masks, measure=args.measure,
+                  steps_per_iteration=args.steps_per_iteration)
+    out = args.out or default_run_dir(cfg)
+    terminal = sys.stderr.isatty() and not args.json
+    bar = progress(cfg.iterations + 1, "run", enabled=terminal)
+
+    def report(rec: dict) -> None:
+        bar.update(1)
+        line = _line(rec, loop.cfg.iterations)
+        if terminal:
+            bar.set_postfix(last=line[:60])
+        print(line, file=sys.stderr, flush=True)
+
+    t0 = time.perf_counter()
+    loop = ActiveLearningLoop(cfg, out, resume=args.resume, on_iteration=report)
+    try:
+        if loop.folder.finished:
+            raise ValueError(f"the run in {loop.folder.path} is finished: see its metrics.json")
+        metrics = loop.run()
+    except KeyboardInterrupt:
+        print(f"\ninterrupted during iteration {loop.iteration + 1}; {loop.folder.path} keeps every finished "
+              f"iteration: continue with `python -m actnerf_lite run --resume --out {loop.folder.path}`",
+              file=sys.stderr)
+        raise SystemExit(130) from None
+    finally:
+        bar.close()
+        loop.close()
+    metrics["out"] = str(loop.folder.path)
+    metrics["seconds_wall"] = time.perf_counter() - t0
+    if not args.json:
+        print(f"\nwrote {loop.folder.path}/: metrics.json, curves.png, replay.html, iterations.jsonl, captures/",
+              file=sys.stderr)
+    return metrics

@@ -1,0 +1,671 @@
+"""The active-learning loop of ActNeRF on the dual-Franka workcell (paper IV, protocol of V-A).
+
+One loop serves every policy::
+
+    start:  initial_views captures from seeded, reachable upper-hemisphere poses, taken by the
+            arms (Move + Capture), segmented, added through the believed object pose; fit.
+    each iteration:
+        grasp check   best_grasp + choose_feasible on the current model -> the grasp a flip
+                      would execute and the object pose that flip intends (or no flip)
+        decide        policy.choose(learner, dataset, robot state) -> Move or Flip
+        execute       Flip: flip that grasp, take recovery captures, re-acquire the object's
+                      pose (iNeRF, from the intended pose), set the belief; then, as for a Move:
+                      views_per_iteration captures, the first at the chosen pose (falling back
+                      to the policy's alternatives when it cannot be reached), the others at it
+                      perturbed by 7 mm / 3 deg (the authors' protocol)
+        learn         segment, add the images through the believed object pose, warm-started
+                      training for a fixed number of steps
+        evaluate      PSNR total / exposed / unexposed every few iterations and at the end
+
+The pose stored with each image is the pose the camera actually reached (forward kinematics of the
+measured joints), expressed through the *believed* object pose, so the only pose error in the
+training data is the object-pose estimate after a flip. The truth is read only for evaluation
+columns (believed vs true object pose) and for an evaluation-side check that no move disturbed
+the object.
+
+A run writes its folder as it goes (:mod:`actnerf_lite.runfolder`) and resumes from its latest
+checkpoint with identical numbers. Budgets are step and iteration counts; ``budget`` stops before
+the action whose cost (eq. 8 move cost, alpha_3 per flip) would exceed it.
+"""
+from __future__ import annotations
+
+import json
+import os
+import time
+from contextlib import contextmanager
+from dataclasses import asdict, fields
+from pathlib import Path
+from typing import Any, Callable, Protocol
+
+import numpy as np
+
+from actnerf_lite import geometry as geo
+from actnerf_lite.configs import LoopConfig
+from actnerf_lite.runfolder import RunFolder, append_jsonl, read_jsonl, run_name, write_json, write_jsonl
+
+#: Policies the loop can run (``LoopConfig.policy``).
+POLICIES: tuple[str, ...] = ("ours", "random", "furthest")
+#: Where the time of an iteration goes (``seconds`` of every record and of metrics.json).
+PHASES: tuple[str, ...] = ("grasp", "decide", "move_capture", "flip_recovery", "train", "evaluate")
+MASKS: tuple[str, ...] = ("classical", "sim")
+#: Evaluation-side tolerance of the "no move disturbs the object" check.
+DISTURB_TOL_M = 0.001
+DISTURB_TOL_DEG = 0.5
+#: A recovery is trusted when its image loss is at most this multiple of the loss of the same
+#: renderer on pre-flip training views at their known poses.
+RECOVERY_TRUST_RATIO = 3.0
+#: How many poses (the chosen one, then alternatives) a capture tries before giving up.
+MAX_POSE_TRIES = 8
+
+
+class Learner(Protocol):
+    """What the loop trains, evaluates and hands to the policy (e.g. a ``NerfEnsemble``)."""
+
+    half_size: float
+    total_steps: int
+
+    def fit(self, dataset, steps: int | None = None, seconds: float | None = None, progress: bool = True): ...
+
+    def render(self, poses, intr, n_samples: int | None = None, with_weights: bool = False): ...
+
+    def state_dict(self) -> dict: ...
+
+    def load_state_dict(self, state: dict) -> None: ...
+
+
+class ObjectDisturbedError(RuntimeError):
+    """A move changed the object's true pose: a fault of the motion checks, not of the learner."""
+
+
+def check_config(cfg: LoopConfig) -> LoopConfig:
+    """Validate a loop configuration (clear errors for bad names and counts)."""
+    from actnerf_lite.objects import OBJECT_NAMES
+
+    if cfg.object not in OBJECT_NAMES and not Path(cfg.object).is_file():
+        raise ValueError(f"unknown object {cfg.object!r}: choose one of {', '.join(OBJECT_NAMES)} "
+                         "or give the path of a textured .obj")
+    if cfg.policy not in POLICIES:
+        raise ValueError(f"unknown policy {cfg.policy!r}: choose one of {', '.join(POLICIES)}")
+    if cfg.masks not in MASKS:
+        raise ValueError(f"unknown masks {cfg.masks!r}: choose 'classical' (the segmenter) or 'sim'")
+    for name in ("iterations", "initial_views", "views_per_iteration", "image_size", "members",
+                 "initial_steps", "steps_per_iteration", "n_validation", "recovery_views"):
+        value = getattr(cfg, name)
+        if not isinstance(value, (int, np.integer)) or value < (0 if name in ("iterations",) else 1):
+            raise ValueError(f"{name} must be a positive integer, got {value!r}")
+    if cfg.eval_every < 0:
+        raise ValueError(f"eval_every must be >= 0 (0: only at the start and the end), got {cfg.eval_every}")
+    if cfg.budget is not None and not (np.isfinite(cfg.budget) and cfg.budget > 0):
+        raise ValueError(f"budget must be a positive number, got {cfg.budget}")
+    return cfg
+
+
+def default_run_dir(cfg: LoopConfig, root: str | Path = "runs") -> Path:
+    """``runs/<object>_<policy>[_flip]_s<seed>``."""
+    name = Path(cfg.object).stem if Path(cfg.object).suffix else cfg.object
+    return Path(root) / run_name(name, cfg.policy, cfg.flip, cfg.seed)
+
+
+def perturb_pose(T: np.ndarray, rng: np.random.Generator, sigma_pos_m: float, sigma_rot_deg: float) -> np.ndarray:
+    """A camera pose perturbed by N(0, sigma_pos) per world axis and N(0, sigma_rot) per Euler
+    axis of the camera (the authors' extra views around a chosen pose)."""
+    from scipy.spatial.transform import Rotation
+
+    out = np.array(T, float)
+    out[:3, :3] = out[:3, :3] @ Rotation.from_euler("xyz", rng.normal(0.0, sigma_rot_deg, 3), degrees=True).as_matrix()
+    out[:3, 3] += rng.normal(0.0, sigma_pos_m, 3)
+    return out
+
+
+def initial_poses(center: np.ndarray, radius: float, n: int, rng: np.random.Generator,
+                  elevation_deg: tuple[float, float] = (25.0, 65.0), n_draw: int = 64) -> np.ndarray:
+    """``n_draw`` seeded upper-hemisphere camera poses around ``center`` looking at it, ordered so
+    that the first ``n`` are spread in azimuth (evenly spaced sectors, then the rest): the loop
+    takes the first ``n`` that the robot reaches. (n_draw, 4, 4)."""
+    az0 = rng.uniform(0.0, 2 * np.pi)
+    az = az0 + 2 * np.pi * (np.arange(n_draw) % n) / n + rng.uniform(-0.3, 0.3, n_draw)
+    el = np.radians(rng.uniform(*elevation_deg, n_draw))
+    r = radius * rng.uniform(0.95, 1.05, n_draw)
+    eyes = center + r[:, None] * np.stack([np.cos(el) * np.cos(az), np.cos(el) * np.sin(az), np.sin(el)], 1)
+    return geo.look_at(eyes, center)
+
+
+class ActiveLearningLoop:
+    """One active-learning run on the workcell (see the module docstring).
+
+    Args:
+        config: the run's settings (:class:`~actnerf_lite.configs.LoopConfig`).
+        out: the run folder (default ``runs/<object>_<policy>[_flip]_s<seed>``); an existing run
+            there is refused unless ``resume`` (nothing saved is ever overwritten by a new run).
+        resume: continue the run in ``out`` from its latest checkpoint (its config.json wins).
+        progress: report each iteration through ``on_iteration`` / the training bars.
+        on_iteration: called with each finished iteration's record (for progress lines).
+    """
+
+    def __init__(self, config: LoopConfig | None = None, out: str | Path | None = None, resume: bool = False,
+                 progress: bool = False, on_iteration: Callable[[dict], None] | None = None) -> None:
+        if resume:
+            if out is None:
+                raise ValueError("resume needs the run folder (--out DIR)")
+            saved = RunFolder(out).read_config()
+            known = {f.name for f in fields(LoopConfig)}
+            config = LoopConfig(**{k: v for k, v in saved["loop"].items() if k in known})
+        self.cfg = check_config(config or LoopConfig())
+        self.folder = RunFolder(out if out is not None else default_run_dir(self.cfg))
+        self.progress = progress
+        self.on_iteration = on_iteration
+        if not resume and (self.folder.config_path.exists() or self.folder.records()):
+            raise FileExistsError(f"{self.folder.path} already holds a run: continue it with --resume, or give "
+                                  "another --out (nothing there was changed)")
+        self._build()
+        self.records: list[dict] = []
+        self.iteration = -1  # the last finished iteration (0: the start)
+        self.cost = 0.0
+        self.flips_done = 0
+        self.stop_reason = ""
+        self.replay_frames: list[np.ndarray] = []  # workcell qpos after each robot action
+        self.replay_labels: list[str] = []
+        if resume and (self.folder.finished or self._restore()):
+            return
+        self.folder.create({"loop": asdict(self.cfg), "kit_version": _kit_version()})
+        self._trim_captures()  # a run killed before its first checkpoint starts over
+
+    # ------------------------------------------------------------------ set-up
+    def _build(self) -> None:
+        from actnerf_lite.cameras import Intrinsics
+        from actnerf_lite.dataset import ViewDataset
+        from actnerf_lite.ensemble import NerfEnsemble
+        from actnerf_lite.objects import load_object
+        from actnerf_lite.sim.truth import Truth
+        from actnerf_lite.sim.workcell import Workcell
+        from actnerf_lite.views import GroundTruthRenderer, validation_poses
+
+        cfg = self.cfg
+        self.obj = load_object(cfg.object)
+        self.wc = Workcell(obj=self.obj, seed=cfg.seed, image_size=cfg.image_size, pose_noise=cfg.pose_noise)
+        self.truth = Truth(self.wc)  # evaluation only
+        self.intr = self.wc.intr
+        self.dataset = ViewDataset()
+        self.learner = NerfEnsemble(self.obj.box_half_size, cfg.members, seed=cfg.seed)
+        self.policy = _make_policy(cfg)
+        self.rng = np.random.default_rng(cfg.seed)
+        with GroundTruthRenderer(self.obj, Intrinsics(cfg.image_size, cfg.image_size, self.intr.fovy_deg)) as r:
+            self.validation = r.render(validation_poses(self.obj, cfg.n_validation))
+        self._truth_ref = self.truth.object_pose()
+        self.seconds = {p: 0.0 for p in PHASES}
+        self._it_seconds = {p: 0.0 for p in PHASES}
+
+    # ------------------------------------------------------------------ public
+    @property
+    def done(self) -> bool:
+        return bool(self.stop_reason) or self.iteration >= self.cfg.iterations
+
+    def run(self) -> dict:
+        """Run (or continue) to the end; write metrics.json, curves.png and replay.html; return
+        the final metrics (a finished run's saved ones)."""
+        if self.folder.finished:
+            return json.loads(self.folder.metrics_path.read_text())
+        if self.iteration < 0:
+            self.start()
+        while not self.done:
+            self.step()
+        return self.finish()
+
+    def start(self) -> dict:
+        """Iteration 0: the initial captures and the first fit."""
+        cfg = self.cfg
+        self._begin_iteration()
+        c = self.wc.believed_object_pose[:3, 3]
+        radius = self._shell_radius(initial=True)
+        with self._phase("move_capture"):
+            taken = 0
+            for T in initial_poses(c, radius, cfg.initial_views, self.rng):
+                if taken == cfg.initial_views:
+                    break
+                if self._move(T) is not None:
+                    self._capture(0, "initial")
+                    taken += 1
+        if taken < cfg.initial_views:
+            raise RuntimeError(f"only {taken} of {cfg.initial_views} initial views were reachable around the "
+                               f"object at {radius:.2f} m: check the layout or the object size")
+        self._train(cfg.initial_steps)
+        record = {"iteration": 0, "kind": "start", "views": len(self.dataset)}
+        return self._end_iteration(record, evaluate=True)
+
+    def step(self) -> dict:
+        """One iteration: grasp check, decision, execution, training, evaluation."""
+        from actnerf_lite.planning import RobotState
+
+        cfg = self.cfg
+        k = self.iteration + 1
+        self._begin_iteration()
+        rec: dict[str, Any] = {"iteration": k}
+        grasp, flip_pose = None, None
+        if cfg.flip and self.flips_done < cfg.max_flips:
+            with self._phase("grasp"):
+                grasp, flip_pose, rec["grasp"] = self._grasp_check()
+        with self._phase("decide"):
+            state = RobotState.from_workcell(self.wc, flip_pose=flip_pose)
+            action = self.policy.choose(self.learner, self.dataset, state, self.intr, self.rng)
+        rec.update(self._action_columns(action))
+        planned = float(action.Gamma)
+        if cfg.budget is not None and self.cost + planned > cfg.budget + 1e-12:
+            self.stop_reason = "budget"
+            self._it_seconds = {p: 0.0 for p in PHASES}
+            return {"iteration": k, "stopped": "budget", "planned_cost": planned, "cumulative_cost": self.cost}
+        T_world_obj = self.wc.believed_object_pose
+        cams_before = {a: self.wc.camera_pose(a) for a in ("left", "right")}
+        if action.kind == "flip":
+            with self._phase("flip_recovery"):
+                rec["flip"] = self._flip(grasp)
+            if not rec["flip"]["executed"]:  # nothing moved: decide again without the flip
+                with self._phase("decide"):
+                    state = RobotState.from_workcell(self.wc, flip_pose=None)
+                    action = self.policy.choose(self.learner, self.dataset, state, self.intr, self.rng)
+                rec.update(self._action_columns(action))
+            T_world_obj = self.wc.believed_object_pose
+        flipped = action.kind == "flip" and rec["flip"]["executed"]
+        with self._phase("move_capture"):
+            reached = self._take_views(k, action, T_world_obj, rec)
+        rec["cost"] = (_flip_cost(self.policy) if flipped else 0.0) + (
+            float(_move_cost(cams_before[reached[0]], reached[1])) if reached is not None else 0.0)
+        self.cost += rec["cost"]
+        rec["cumulative_cost"] = self.cost
+        self._train(cfg.steps_per_iteration)
+        rec["views"] = len(self.dataset)
+        evaluate = k == cfg.iterations or (cfg.eval_every > 0 and k % cfg.eval_every == 0)
+        return self._end_iteration(rec, evaluate=evaluate)
+
+    def _take_views(self, k: int, action, T_world_obj: np.ndarray, rec: dict) -> tuple[str, np.ndarray] | None:
+        """The iteration's captures: the first at the chosen pose (else the first reachable
+        alternative), the others at it perturbed; returns (arm, reached pose) of the first."""
+        cfg = self.cfg
+        targets = T_world_obj[None] @ np.concatenate([action.T_obj_cam[None], _alternatives(action)])
+        first = None
+        for i, T in enumerate(targets[:MAX_POSE_TRIES]):
+            first = self._move(T, arm=action.arm if i == 0 else None)
+            if first is not None:
+                rec["fallbacks"] = i
+                break
+        if first is None:
+            rec["fallbacks"] = -1
+            rec["note"] = f"none of {min(len(targets), MAX_POSE_TRIES)} candidate poses was reachable"
+            return None
+        arm, T_reached = first
+        self._capture(k, "chosen")
+        for j in range(cfg.views_per_iteration - 1):
+            for _ in range(4):  # a perturbed pose can be out of reach: draw another
+                T = perturb_pose(T_reached, self.rng, cfg.perturb_pos_m, cfg.perturb_rot_deg)
+                if self._move(T, arm=arm) is not None:
+                    self._capture(k, f"perturbed{j + 1}")
+                    break
+        return first
+
+    def finish(self) -> dict:
+        """Final evaluation (PSNR split and F-score), metrics.json, curves.png, replay.html."""
+        from actnerf_lite.metrics import density_mesh, fscore
+
+        with self._phase("evaluate"):
+            quality = self._psnr()
+            mesh = density_mesh(self.learner)
+            f = fscore(mesh, self.obj.mesh)
+        metrics = {
+            "object": self.obj.name, "policy": self.cfg.policy, "flip": self.cfg.flip, "seed": self.cfg.seed,
+            "iterations": self.iteration, "stopped": self.stop_reason or "iterations",
+            "views": len(self.dataset), **quality, **{k: f[k] for k in ("fscore", "precision", "recall")},
+            "cumulative_cost": self.cost, "flips": self.flips_done,
+            "believed_object_error": self._belief_error(),
+            "seconds": dict(self.seconds), "seconds_total": float(sum(self.seconds.values())),
+            "load_average": os.getloadavg()[0],
+        }
+        from actnerf_lite.replay import save_curves, save_replay
+
+        save_curves(self.records, self.folder.path / "curves.png", title=self._title())
+        save_replay(self, self.folder.path / "replay.html", mesh)
+        np.savez_compressed(self.folder.path / "episode.npz", qpos=np.stack(self.replay_frames),
+                            labels=np.array(self.replay_labels))
+        self.folder.save_model(self.learner.state_dict(), "model.pt")
+        write_json(self.folder.metrics_path, metrics)
+        self.folder.drop_checkpoint()
+        return metrics
+
+    def close(self) -> None:
+        """Release the renderer."""
+        self.wc.close()
+
+    # ------------------------------------------------------------------ robot actions
+    def _move(self, T_world_cam: np.ndarray, arm: str | None = None) -> tuple[str, np.ndarray] | None:
+        """Move a camera to a pose; (arm, reached pose) or None when it cannot be reached. Checks,
+        on the truth (evaluation side), that the move left the object where it was."""
+        try:
+            res = self.wc.move(T_world_cam, arm=arm)
+        except ValueError:  # inside or below the table, not a rigid pose: not a candidate
+            return None
+        self._check_undisturbed()
+        if not res.ok and arm is not None:  # the arm on the pose's side cannot: try either
+            res = self.wc.move(T_world_cam)
+            self._check_undisturbed()
+        self._record_frame("move")
+        if not res.ok:
+            return None
+        return res.arm, res.T_world_cam
+
+    def _check_undisturbed(self) -> None:
+        rot, pos = geo.pose_error(self._truth_ref, self.truth.object_pose())
+        if pos > DISTURB_TOL_M or rot > DISTURB_TOL_DEG:
+            raise ObjectDisturbedError(
+                f"iteration {self.iteration + 1}: a move disturbed the object ({pos * 1000:.1f} mm, {rot:.2f} deg); "
+                "the workcell's path checks should have refused it. The run folder keeps the last good checkpoint.")
+
+    def _capture(self, iteration: int, tag: str):
+        """Capture with the arm that moved last, segment, add through the believed object pose."""
+        cap = self.wc.capture()
+        mask = self._mask(cap)
+        T_wo = self.wc.believed_object_pose
+        self.dataset.add_world(cap.rgb, mask, cap.T_world_cam, T_wo, cap.intr)
+        self._save_capture(cap, mask, iteration, tag, geo.invert(T_wo) @ cap.T_world_cam)
+        self._record_frame("capture")
+        return cap
+
+    def _mask(self, cap) -> np.ndarray:
+        from actnerf_lite.segmentation import segment
+
+        if self.cfg.masks == "sim":
+            return np.asarray(cap.object_mask, bool)
+        c = self.wc.believed_object_pose[:3, 3]
+        table_z = self.wc.layout.table_top_z
+        return segment(cap.rgb, cap.depth, cap.intr, cap.T_world_cam, table_height=table_z,
+                       centre_world=np.array([c[0], c[1], table_z]))
+
+    def _grasp_check(self) -> tuple[Any, np.ndarray | None, dict]:
+        """The best executable grasp on the current model: (grasp, the pose its flip intends,
+        record columns), or (None, None, columns) when no grasp passes the threshold."""
+        from actnerf_lite.grasping import best_grasp, workcell_check
+        from actnerf_lite.sim.flip import intended_flip_pose
+
+        res = best_grasp(self.learner, feasible=workcell_check(self.wc))
+        score = float(res.best.score) if res.best is not None else float("nan")
+        info = {"flip_possible": bool(res.flip_possible), "score": score, "threshold": float(res.threshold)}
+        if not res.flip_possible:
+            return None, None, info
+        grasp = res.best.to_sim_grasp()
+        T_after = intended_flip_pose(grasp, self.wc.believed_object_pose, self.wc.obj, self.wc.layout)
+        return grasp, T_after, info
+
+    def _flip(self, grasp) -> dict:
+        """Execute the flip of ``grasp``; re-acquire the object's pose; set the belief. The model
+        as it was before the flip is kept as ``before_flip.pt`` (for before/after pictures)."""
+        T_before = self.wc.believed_object_pose
+        if self.flips_done == 0:
+            self.folder.save_model(self.learner.state_dict(), "before_flip.pt")
+        res = self.wc.flip(grasp)
+        self._record_frame("flip")
+        info: dict[str, Any] = {"ok": bool(res.ok), "reason": res.reason, "arm": res.arm,
+                                "executed": bool(res.seconds_sim > 0.0)}
+        if not info["executed"]:
+            return info
+        self.flips_done += 1
+        self._truth_ref = self.truth.object_pose()  # the flip moved it on purpose; moves must not
+        nominals = [res.T_world_obj_intended] if res.ok else [res.T_world_obj_intended, T_before]
+        recovery = self._recover(nominals)
+        self.wc.set_believed_object_pose(recovery["T_world_obj"])
+        rot, pos = self.truth.object_pose_error(recovery.pop("T_world_obj"))
+        info.update(recovery, true_rot_err_deg=rot, true_pos_err_m=pos)
+        return info
+
+    def _recover(self, nominals: list[np.ndarray]) -> dict:
+        """Recovery captures around the intended pose, iNeRF re-acquisition from each nominal (the
+        lowest loss wins), one retry from other cameras when the loss is not trusted."""
+        from actnerf_lite.configs import RecoveryConfig
+        from actnerf_lite.pose_recovery import reacquire
+
+        config = RecoveryConfig.loop()
+        reference = self._reference_loss(config)
+        best, attempts = None, 0
+        for azimuth0 in (20.0, 65.0):
+            captures = self._recovery_captures(nominals[0], azimuth0)
+            attempts += 1
+            if not captures:
+                continue
+            for T_nom in nominals if best is None else [best.T_world_obj]:
+                rec = reacquire(self.learner, captures, self.intr, T_nom, config=config)
+                if best is None or rec.loss < best.loss:
+                    best = rec
+            if best.loss <= RECOVERY_TRUST_RATIO * reference:
+                break
+        if best is None:
+            return {"T_world_obj": nominals[0], "recovery_trusted": False, "recovery_attempts": attempts,
+                    "recovery_note": "no recovery capture could be taken; kept the intended pose"}
+        return {"T_world_obj": best.T_world_obj, "recovery_loss": float(best.loss),
+                "recovery_reference_loss": float(reference),
+                "recovery_trusted": bool(best.loss <= RECOVERY_TRUST_RATIO * reference),
+                "recovery_attempts": attempts, "recovery_seconds": float(best.seconds)}
+
+    def _recovery_captures(self, T_nominal: np.ndarray, azimuth0_deg: float) -> list:
+        from actnerf_lite.experiments import recovery_cameras
+
+        out = []
+        cams = recovery_cameras(T_nominal[:3, 3], self._shell_radius(), self.cfg.recovery_views,
+                                azimuth0_deg=azimuth0_deg)
+        for T in cams:
+            if self._move(T) is None:
+                continue
+            cap = self.wc.capture()
+            mask = self._mask(cap)
+            out.append((cap.rgb, mask, cap.T_world_cam))
+            self._save_capture(cap, mask, self.iteration + 1, f"recovery{len(out)}", None)
+            self._record_frame("capture")
+        return out
+
+    def _reference_loss(self, config) -> float:
+        """The recovery loss of the model on its own latest training views at their known poses:
+        what a correct recovery can reach."""
+        from actnerf_lite.pose_recovery import reacquire
+
+        views = self.dataset.views[-self.cfg.recovery_views:]
+        T_wo = self.wc.believed_object_pose
+        caps = [(np.round(v.rgb * 255).astype(np.uint8), v.mask, T_wo @ v.T_obj_cam) for v in views]
+        return float(reacquire(self.learner, caps, self.intr, T_wo, config=config.evaluate_only()).loss)
+
+    # ------------------------------------------------------------------ learning and metrics
+    def _train(self, steps: int) -> None:
+        with self._phase("train"):
+            self.learner.fit(self.dataset, steps=steps, progress=False)
+
+    def _psnr(self) -> dict:
+        from actnerf_lite.metrics import evaluate_psnr
+
+        return evaluate_psnr(self.learner, self.validation)
+
+    def _belief_error(self) -> dict:
+        rot, pos = self.truth.object_pose_error(self.wc.believed_object_pose)
+        return {"rot_deg": rot, "pos_m": pos}
+
+    def _action_columns(self, action) -> dict:
+        T_obj, T_world = action.T_obj_cam, action.T_world_cam
+        return {"kind": action.kind, "arm": action.arm, "U": float(action.U), "Gamma": float(action.Gamma),
+                "L": float(action.L), "below_centre": bool(T_obj[2, 3] < 0.0),
+                "camera_obj": np.round(T_obj, 5), "camera_world": np.round(T_world, 5)}
+
+    def _shell_radius(self, initial: bool = False) -> float:
+        """r0: the mean camera-object distance of the views so far, at least ``min_shell_radius``;
+        before any view, the distance that frames the object."""
+        if initial or len(self.dataset) == 0:
+            return float(np.clip(self.obj.view_radius, self.cfg.min_shell_radius, 0.45))
+        d = np.linalg.norm(self.dataset.poses[:, :3, 3], axis=1).mean()
+        return float(max(d, self.cfg.min_shell_radius))
+
+    # ------------------------------------------------------------------ bookkeeping
+    @contextmanager
+    def _phase(self, name: str):
+        t0 = time.perf_counter()
+        try:
+            yield
+        finally:
+            dt = time.perf_counter() - t0
+            self._it_seconds[name] += dt
+            self.seconds[name] += dt
+
+    def _begin_iteration(self) -> None:
+        self._it_seconds = {p: 0.0 for p in PHASES}
+
+    def _end_iteration(self, rec: dict, evaluate: bool) -> dict:
+        if evaluate:
+            with self._phase("evaluate"):
+                rec["psnr"] = self._psnr()
+        rec["train_steps"] = int(self.learner.total_steps)
+        rec["flips_done"] = self.flips_done
+        rec["believed_object_error"] = self._belief_error()
+        rec["seconds"] = {p: round(s, 3) for p, s in self._it_seconds.items()}
+        self.iteration = rec["iteration"]
+        self.records.append(rec)
+        self._checkpoint()
+        append_jsonl(self.folder.iterations_path, rec)
+        if self.on_iteration is not None:
+            self.on_iteration(rec)
+        return rec
+
+    def _record_frame(self, label: str) -> None:
+        self.replay_frames.append(self.wc.data.qpos.copy())
+        self.replay_labels.append(f"{self.iteration + 1}:{label}")
+
+    def _save_capture(self, cap, mask: np.ndarray, iteration: int, tag: str, T_obj_cam: np.ndarray | None) -> None:
+        """Write a capture's PNG and mask; training views (``T_obj_cam`` given) are listed in
+        captures.jsonl, recovery captures in recovery.jsonl."""
+        from PIL import Image
+
+        training = T_obj_cam is not None
+        n = len(self.dataset) - 1
+        stem = f"{n:03d}_it{iteration:02d}_{tag}" if training else f"it{iteration:02d}_{tag}"
+        Image.fromarray(np.asarray(cap.rgb, np.uint8)).save(self.folder.captures_dir / f"{stem}.png")
+        Image.fromarray(mask.astype(np.uint8) * 255).save(self.folder.captures_dir / f"{stem}_mask.png")
+        row = {"iteration": iteration, "tag": tag, "arm": cap.arm, "file": f"{stem}.png",
+               "T_world_cam": np.round(cap.T_world_cam, 6)}
+        if training:
+            row.update(view=n, T_obj_cam=np.round(T_obj_cam, 6))
+        append_jsonl(self.folder.captures_dir / ("captures.jsonl" if training else "recovery.jsonl"), row)
+
+    def _title(self) -> str:
+        return f"{self.obj.name}, {self.cfg.policy}{' with flip' if self.cfg.flip else ''}, seed {self.cfg.seed}"
+
+    # ------------------------------------------------------------------ checkpoints
+    def _checkpoint(self) -> None:
+        views = self.dataset.views
+        arrays = {
+            "view_rgb": np.stack([np.round(v.rgb * 255).astype(np.uint8) for v in views]),
+            "view_mask": np.stack([v.mask for v in views]),
+            "view_T_obj_cam": np.stack([v.T_obj_cam for v in views]),
+            "view_segmented": np.array([v.segmented for v in views]),
+            "replay_qpos": np.stack(self.replay_frames) if self.replay_frames else np.zeros((0, self.wc.model.nq)),
+        }
+        wc_arrays, wc_state = _split_state(self.wc.get_state())
+        arrays.update({f"wc_{k}": v for k, v in wc_arrays.items()})
+        state = {"iteration": self.iteration, "cost": self.cost, "flips_done": self.flips_done,
+                 "stop_reason": self.stop_reason, "rng": self.rng.bit_generator.state,
+                 "truth_ref": self._truth_ref, "records": self.records, "seconds": self.seconds,
+                 "replay_labels": self.replay_labels, "workcell": wc_state}
+        self.folder.save_checkpoint(f"iteration_{self.iteration:03d}", self.learner.state_dict(), arrays, state)
+
+    def _restore(self) -> bool:
+        """Load the latest checkpoint; False when there is none (the run starts over)."""
+        from actnerf_lite.cameras import Intrinsics
+
+        ckpt = self.folder.load_checkpoint()
+        if ckpt is None:
+            return False
+        learner_state, arrays, state = ckpt
+        self.learner.load_state_dict(learner_state)
+        intr = Intrinsics(self.cfg.image_size, self.cfg.image_size, self.intr.fovy_deg)
+        for rgb, mask, T, seg in zip(arrays["view_rgb"], arrays["view_mask"], arrays["view_T_obj_cam"],
+                                     arrays["view_segmented"]):
+            self.dataset.add(rgb, mask, T, intr, bool(seg))
+        wc_arrays = {k[3:]: v for k, v in arrays.items() if k.startswith("wc_")}
+        self.wc.set_state({**state["workcell"], **wc_arrays})
+        self.iteration, self.cost, self.flips_done = state["iteration"], state["cost"], state["flips_done"]
+        self.stop_reason = state["stop_reason"]
+        self.rng.bit_generator.state = state["rng"]
+        self._truth_ref = np.asarray(state["truth_ref"], float)
+        self.records = state["records"]
+        self.seconds = {p: float(state["seconds"].get(p, 0.0)) for p in PHASES}
+        self.replay_frames = list(arrays["replay_qpos"])
+        self.replay_labels = list(state["replay_labels"])
+        write_jsonl(self.folder.iterations_path, self.records)  # drop a line of the lost iteration
+        self._trim_captures()
+        return True
+
+    def _trim_captures(self) -> None:
+        """Forget the captures of an iteration lost to a kill (they are taken again)."""
+        for name, keep in (("captures.jsonl", lambda r: r["view"] < len(self.dataset)),
+                           ("recovery.jsonl", lambda r: r["iteration"] <= self.iteration)):
+            path = self.folder.captures_dir / name
+            rows = read_jsonl(path)
+            if rows:
+                write_jsonl(path, [r for r in rows if keep(r)])
+
+
+# ---------------------------------------------------------------------------------- helpers
+def _kit_version() -> str:
+    from actnerf_lite import __version__
+
+    return __version__
+
+
+def _make_policy(cfg: LoopConfig):
+    from actnerf_lite.configs import PlannerConfig
+    from actnerf_lite.policies import make_policy
+
+    if cfg.policy == "ours":
+        return make_policy("ours", config=PlannerConfig(allow_flip=cfg.flip, measure=cfg.measure))
+    return make_policy(cfg.policy)
+
+
+def _alternatives(action) -> np.ndarray:
+    alt = getattr(action, "alternatives_obj", None)
+    return np.zeros((0, 4, 4)) if alt is None or len(alt) == 0 else np.asarray(alt, float).reshape(-1, 4, 4)
+
+
+def _move_cost(T_from: np.ndarray, T_to: np.ndarray) -> float:
+    from actnerf_lite.planning import move_cost
+
+    return move_cost(T_from, T_to)
+
+
+def _flip_cost(policy) -> float:
+    from actnerf_lite.configs import PlannerConfig
+
+    cfg = getattr(policy, "config", None) or PlannerConfig()
+    return float(cfg.flip_cost)
+
+
+def _split_state(state: dict) -> tuple[dict[str, np.ndarray], dict]:
+    """Split a workcell state into numpy arrays (for the npz) and JSON-able values."""
+    arrays, plain = {}, {}
+    for k, v in state.items():
+        if isinstance(v, np.ndarray):
+            arrays[k] = v
+        else:
+            plain[k] = v
+    return arrays, plain
+
+
+def run(config: LoopConfig | None = None, out: str | Path | None = None, resume: bool = False,
+        progress: bool = False, on_iteration: Callable[[dict], None] | None = None) -> dict:
+    """Run one active-learning episode to the end (or continue one with ``resume``) and return its
+    final metrics; see :class:`ActiveLearningLoop`."""
+    loop = ActiveLearningLoop(config, out, resume, progress, on_iteration)
+    try:
+        return loop.run()
+    finally:
+        loop.close()
+
+
+def ensure_run(config: LoopConfig | None = None, out: str | Path | None = None, progress: bool = False,
+               on_iteration: Callable[[dict], None] | None = None) -> dict:
+    """The metrics of the run ``config`` in ``out``: read when it is finished, continued when it
+    was interrupted, run from the start when the folder holds none (what notebooks and sweeps
+    call: a finished run is never done twice)."""
+    cfg = check_config(config or LoopConfig())
+    folder = RunFolder(out if out is not None else default_run_dir(cfg))
+    if folder.finished:
+        return json.loads(folder.metrics_path.read_text())
+    return run(cfg, folder.path, resume=folder.config_path.exists(), progress=progress, on_iteration=on_iteration)

@@ -1,0 +1,107 @@
+"""Pictures of an active-learning run: the learning curves (``curves.png``) and an offline
+Meshcat replay of the episode (``replay.html``).
+
+The replay page animates every body of the workcell through the robot's actions (meshcat's
+animation: the page's "Animations" menu plays, pauses and scrubs it), draws the training cameras'
+frustums coloured by the iteration that took them (dark: early, yellow: late) and the learned
+surface (marching cubes of the final model) at the object's believed pose.
+"""
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Sequence
+
+import numpy as np
+
+
+def flip_iterations(records: Sequence[dict]) -> list[int]:
+    """Iterations whose flip was executed."""
+    return [r["iteration"] for r in records if r.get("flip", {}).get("executed")]
+
+
+def save_curves(records: Sequence[dict], path: str | Path, title: str = "", budget: float | None = None) -> Path:
+    """PSNR (total, exposed, unexposed) of the evaluated iterations and the cumulative cost of
+    every iteration; dashed lines mark flips. Returns the path."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    path = Path(path)
+    ev = [r for r in records if "psnr" in r]
+    it = [r["iteration"] for r in ev]
+    fig, ax = plt.subplots(1, 2, figsize=(11, 4))
+    for key, label, style in (("psnr", "total", "-o"), ("psnr_exposed", "exposed (camera above the centre)", "-s"),
+                              ("psnr_unexposed", "unexposed (camera below the centre)", "-^")):
+        ax[0].plot(it, [r["psnr"][key] for r in ev], style, label=label)
+    ax[0].set_xlabel("iteration")
+    ax[0].set_ylabel("PSNR of the ensemble mean (dB)")
+    ax[0].set_title("model quality on the validation views")
+    ax[1].plot([r["iteration"] for r in records], [r.get("cumulative_cost", 0.0) for r in records], "-o", c="C3")
+    if budget is not None:
+        ax[1].axhline(budget, c="k", ls=":", label=f"budget {budget:g}")
+    ax[1].set_xlabel("iteration")
+    ax[1].set_ylabel("cumulative cost Γ (eq. 8, α3 per flip)")
+    ax[1].set_title("action cost")
+    for a in ax:
+        for n, k in enumerate(flip_iterations(records)):
+            a.axvline(k, c="grey", ls="--", lw=1, label="flip" if a is ax[0] and n == 0 else None)
+        a.grid(alpha=0.3)
+    ax[0].legend(fontsize=8)
+    if budget is not None:
+        ax[1].legend(fontsize=8)
+    if title:
+        fig.suptitle(title)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
+
+
+def save_replay(loop, path: str | Path, mesh=None, fps: float = 4.0) -> Path:
+    """Write ``replay.html`` for a finished (or running) :class:`~actnerf_lite.loop.ActiveLearningLoop`."""
+    import meshcat.animation
+    import mujoco
+
+    from actnerf_lite.viz import SceneViewer
+
+    wc = loop.wc
+    data = mujoco.MjData(wc.model)
+    frames = loop.replay_frames
+    data.qpos[:] = frames[0] if frames else wc.data.qpos
+    mujoco.mj_kinematics(wc.model, data)
+    cams, iters = _training_cameras(loop)
+    with SceneViewer(wc.model, data) as viewer:
+        if len(cams):
+            viewer.show_frustums(cams, wc.intr, colors=iters.astype(float))
+        if mesh is not None and len(getattr(mesh, "faces", [])):
+            viewer.show_mesh(mesh, wc.believed_object_pose, color=(0.2, 0.6, 1.0))
+        if len(frames) > 1:
+            anim = meshcat.animation.Animation(default_framerate=fps)
+            for i, q in enumerate(frames):
+                data.qpos[:] = q
+                mujoco.mj_kinematics(wc.model, data)
+                with anim.at_frame(viewer.vis, i) as frame:
+                    for body, node in viewer.body_paths():
+                        frame[node].set_transform(_body_pose(data, body))
+            viewer.vis.set_animation(anim, play=True, repetitions=1)
+        return viewer.static_html(path)
+
+
+def _training_cameras(loop) -> tuple[np.ndarray, np.ndarray]:
+    """World poses of the training cameras when they were taken, and their iteration."""
+    import json
+
+    file = loop.folder.captures_dir / "captures.jsonl"
+    if not file.exists():
+        return np.zeros((0, 4, 4)), np.zeros(0)
+    rows = [json.loads(line) for line in file.read_text().splitlines() if line.strip()]
+    return (np.array([r["T_world_cam"] for r in rows], float).reshape(-1, 4, 4),
+            np.array([r["iteration"] for r in rows], float))
+
+
+def _body_pose(data, body: int) -> np.ndarray:
+    T = np.eye(4)
+    T[:3, :3] = data.xmat[body].reshape(3, 3)
+    T[:3, 3] = data.xpos[body]
+    return T

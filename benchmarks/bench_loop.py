@@ -1,0 +1,76 @@
+"""Where the time of an active-learning run goes, on this machine.
+
+Runs one loop (default: the README's main job, Cheez-It, ours with flip, 20 iterations) into a
+scratch folder and prints, per phase (train, decide, grasp check, move + capture, flip + recovery,
+evaluate), the mean and the largest seconds per iteration and the run's share of the total, then
+the total wall time and the load average before and after (the machine is shared: compare
+figures of one run with each other). Writes the table as JSON.
+
+    python benchmarks/bench_loop.py [--object cheezit] [--policy ours] [--no-flip] [--iterations 20]
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import tempfile
+import time
+from dataclasses import replace
+from pathlib import Path
+
+import actnerf_lite  # noqa: F401  (sets the thread and GL defaults before torch / MuJoCo load)
+from actnerf_lite.configs import LoopConfig
+from actnerf_lite.loop import PHASES, ActiveLearningLoop
+
+
+def main() -> None:
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    d = LoopConfig()
+    p.add_argument("--object", default=d.object)
+    p.add_argument("--policy", default=d.policy)
+    p.add_argument("--flip", action=argparse.BooleanOptionalAction, default=d.flip)
+    p.add_argument("--iterations", type=int, default=d.iterations)
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--out", default="runs/bench_loop", help="folder for bench_loop.json")
+    args = p.parse_args()
+    cfg = replace(d, object=args.object, policy=args.policy, flip=args.flip, iterations=args.iterations, seed=args.seed)
+    load_before = os.getloadavg()[0]
+    t0 = time.perf_counter()
+    with tempfile.TemporaryDirectory() as tmp:
+        loop = ActiveLearningLoop(cfg, Path(tmp) / "run")
+        t_build = time.perf_counter() - t0
+        try:
+            metrics = loop.run()
+        finally:
+            loop.close()
+        records = loop.records
+    wall = time.perf_counter() - t0
+    iters = [r for r in records if r["iteration"] > 0]
+    table = {}
+    for phase in PHASES:
+        per = [r["seconds"][phase] for r in iters]
+        table[phase] = {"mean_s": sum(per) / max(1, len(per)), "max_s": max(per, default=0.0),
+                        "start_s": records[0]["seconds"][phase], "total_s": metrics["seconds"][phase]}
+    result = {"object": cfg.object, "policy": cfg.policy, "flip": cfg.flip, "iterations": metrics["iterations"],
+              "wall_s": wall, "setup_s": t_build, "phases": table, "flips": metrics["flips"],
+              "psnr": metrics["psnr"], "psnr_exposed": metrics["psnr_exposed"],
+              "psnr_unexposed": metrics["psnr_unexposed"], "fscore": metrics["fscore"],
+              "load_before": load_before, "load_after": os.getloadavg()[0]}
+    print(f"{cfg.object}, {cfg.policy}{' with flip' if cfg.flip else ''}, {metrics['iterations']} iterations, "
+          f"{metrics['flips']} flip(s)")
+    print(f"{'phase':<14} {'mean s/it':>10} {'max s/it':>9} {'start s':>8} {'total s':>8} {'share':>6}")
+    total = sum(t["total_s"] for t in table.values())
+    for phase, t in table.items():
+        print(f"{phase:<14} {t['mean_s']:>10.2f} {t['max_s']:>9.2f} {t['start_s']:>8.2f} {t['total_s']:>8.1f} "
+              f"{t['total_s'] / max(total, 1e-9):>6.0%}")
+    print(f"set-up (workcell, validation views) {t_build:.1f} s; wall time {wall:.1f} s "
+          f"({wall / 60:.1f} min); load {load_before:.1f} -> {result['load_after']:.1f}")
+    print(f"final PSNR {metrics['psnr']:.2f} dB (exposed {metrics['psnr_exposed']:.2f}, "
+          f"unexposed {metrics['psnr_unexposed']:.2f}), F-score {metrics['fscore']:.3f}")
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    (out / "bench_loop.json").write_text(json.dumps(result, indent=2))
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,192 @@
+"""The active-learning loop on the workcell (fast mode): every policy, resume, budget, fallbacks,
+the flip's frame, the underside learned after a flip, the command line."""
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+from dataclasses import replace
+
+import numpy as np
+import pytest
+
+from actnerf_lite import geometry as geo
+from actnerf_lite.configs import LoopConfig
+from actnerf_lite.loop import ActiveLearningLoop, run
+from actnerf_lite.runfolder import RunFolder
+
+
+def tiny(**kw) -> LoopConfig:
+    """A small, quick run on the Rubik's cube (32 px, 3 members, few steps)."""
+    base = LoopConfig(object="rubiks", policy="random", flip=False, iterations=2, image_size=32, members=3,
+                      initial_steps=30, steps_per_iteration=8, eval_every=0, n_validation=12, masks="sim")
+    return replace(base, **kw)
+
+
+def without_timings(value):
+    """A record with every wall-clock field removed (the rest must reproduce exactly)."""
+    if isinstance(value, dict):
+        return {k: without_timings(v) for k, v in value.items()
+                if "seconds" not in k and k not in ("load_average", "out")}
+    if isinstance(value, list):
+        return [without_timings(v) for v in value]
+    return value
+
+
+@pytest.mark.parametrize("policy,flip", [("ours", True), ("random", False), ("furthest", False)])
+def test_each_policy_runs_and_writes_its_folder(tmp_path, policy, flip):
+    from actnerf_lite.ensemble import NerfEnsemble
+
+    cfg = tiny(policy=policy, flip=flip)
+    metrics = run(cfg, tmp_path / "r")
+    folder = RunFolder(tmp_path / "r")
+    records = folder.records()
+    assert [r["iteration"] for r in records] == [0, 1, 2]
+    assert records[0]["views"] == cfg.initial_views
+    for r in records[1:]:
+        assert r["kind"] in ("move", "flip") and r["fallbacks"] >= 0
+        assert r["cumulative_cost"] >= r["cost"] > 0.0
+    assert records[-1]["views"] == cfg.initial_views + cfg.iterations * cfg.views_per_iteration
+    assert metrics["views"] == records[-1]["views"] and metrics["iterations"] == 2
+    # learning went on: the final model renders the validation views better than the first
+    assert metrics["psnr"] > records[0]["psnr"]["psnr"]
+    assert 0.0 <= metrics["fscore"] <= 1.0
+    for name in ("config.json", "metrics.json", "curves.png", "replay.html", "model.pt"):
+        assert (tmp_path / "r" / name).stat().st_size > 0, name
+    assert len(list((tmp_path / "r" / "captures").glob("*_mask.png"))) == metrics["views"]
+    assert folder.latest_checkpoint() is None  # a finished run keeps the model, not the resumable state
+    model = NerfEnsemble.load(tmp_path / "r" / "model.pt")
+    assert model.total_steps == records[-1]["train_steps"]
+    page = (tmp_path / "r" / "replay.html").read_text()
+    assert "animation" in page.lower()
+
+
+def test_a_killed_run_leaves_a_readable_folder_and_resumes_to_the_same_numbers(tmp_path, monkeypatch):
+    cfg = tiny(policy="ours", flip=False, iterations=3)
+    whole = run(cfg, tmp_path / "whole")
+
+    calls = {"n": 0}
+    original = ActiveLearningLoop._train
+
+    def dies_in_iteration_two(self, steps):
+        calls["n"] += 1
+        if calls["n"] == 3:  # the start, iteration 1, then the kill in iteration 2
+            raise KeyboardInterrupt
+        return original(self, steps)
+
+    monkeypatch.setattr(ActiveLearningLoop, "_train", dies_in_iteration_two)
+    with pytest.raises(KeyboardInterrupt):
+        run(cfg, tmp_path / "killed")
+    monkeypatch.setattr(ActiveLearningLoop, "_train", original)
+
+    folder = RunFolder(tmp_path / "killed")
+    assert folder.read_config()["loop"]["iterations"] == 3
+    assert [r["iteration"] for r in folder.records()] == [0, 1]
+    assert folder.latest_checkpoint() is not None and folder.load_checkpoint() is not None
+    assert not folder.finished
+    with pytest.raises(FileExistsError, match="--resume"):  # a new run never overwrites it
+        ActiveLearningLoop(cfg, tmp_path / "killed")
+
+    resumed = run(out=tmp_path / "killed", resume=True)
+    assert without_timings(folder.records()) == without_timings(RunFolder(tmp_path / "whole").records())
+    assert without_timings(resumed) == without_timings(whole)
+
+
+def test_a_budget_stops_the_run_before_the_action_that_would_exceed_it(tmp_path):
+    metrics = run(tiny(iterations=6, budget=0.3), tmp_path / "b")
+    assert metrics["stopped"] == "budget"
+    assert metrics["iterations"] < 6
+    assert metrics["cumulative_cost"] <= 0.3 + 1e-9
+    records = RunFolder(tmp_path / "b").records()
+    assert records[-1]["cumulative_cost"] == pytest.approx(metrics["cumulative_cost"])
+
+
+def test_an_unreachable_chosen_pose_falls_back_to_the_next_candidate(tmp_path):
+    loop = ActiveLearningLoop(tiny(iterations=1), tmp_path / "f")
+    real_choose = loop.policy.choose
+    chosen = {}
+
+    def unreachable_first(*args, **kwargs):
+        action = real_choose(*args, **kwargs)
+        far = action.T_obj_cam.copy()
+        far[:3, 3] *= 6.0  # 6x further out than any arm reaches
+        chosen["reachable"] = action.T_obj_cam
+        action.alternatives_obj = np.concatenate([action.T_obj_cam[None], action.alternatives_obj])
+        action.T_obj_cam = far
+        return action
+
+    loop.policy.choose = unreachable_first
+    try:
+        loop.start()
+        rec = loop.step()
+    finally:
+        loop.close()
+    assert rec["fallbacks"] == 1
+    view = loop.dataset.views[loop.cfg.initial_views]  # the iteration's first image
+    rot, pos = geo.pose_error(view.T_obj_cam, chosen["reachable"])
+    assert pos < 0.01 and rot < 3.0  # taken at the next candidate (within the IK tolerance)
+
+
+def test_the_flip_branch_frame_is_the_pose_the_executed_flip_reaches():
+    from actnerf_lite.configs import PlannerConfig
+    from actnerf_lite.planning import RobotState, next_action
+    from actnerf_lite.sim.flip import default_grasp, intended_flip_pose
+    from actnerf_lite.sim.truth import Truth
+    from actnerf_lite.sim.workcell import Workcell
+    from actnerf_lite.training import fit_object
+
+    fit = fit_object("cheezit", view_set="top", n_views=10, image_size=32, members=3, steps=60,
+                     n_validation=1, progress=False)
+    wc = Workcell("cheezit", seed=2, image_size=32)
+    try:
+        wc.reset(yaw_deg=6.0)
+        grasp = default_grasp(wc.obj, wc.believed_object_pose)
+        T_after = intended_flip_pose(grasp, wc.believed_object_pose, wc.obj, wc.layout)
+        state = RobotState.from_workcell(wc, flip_pose=T_after)
+        action = next_action(fit.ensemble, state, wc.intr, PlannerConfig(allow_flip=True, flip_cost=0.0),
+                             dataset=fit.dataset)
+        assert action.kind == "flip"  # the bottom was never seen: the flip branch wins at no cost
+        np.testing.assert_allclose(action.T_world_obj_after, T_after, atol=1e-9)
+        np.testing.assert_allclose(action.T_world_cam, T_after @ action.T_obj_cam, atol=1e-6)
+        res = wc.flip(grasp)
+        assert res.ok, res.reason
+        rot, pos = geo.pose_error(T_after, Truth(wc).object_pose())  # the simulator's answer
+        assert rot < 4.0 and pos < 0.01
+    finally:
+        wc.close()
+
+
+def test_the_underside_is_learned_after_a_flip(tmp_path, monkeypatch):
+    from actnerf_lite.sim.flip import default_grasp, intended_flip_pose
+
+    def always_the_default_grasp(self):
+        grasp = default_grasp(self.wc.obj, self.wc.believed_object_pose)
+        pose = intended_flip_pose(grasp, self.wc.believed_object_pose, self.wc.obj, self.wc.layout)
+        return grasp, pose, {"flip_possible": True, "score": float("nan"), "threshold": float("nan")}
+
+    monkeypatch.setattr(ActiveLearningLoop, "_grasp_check", always_the_default_grasp)
+    cfg = tiny(policy="random", flip=True, iterations=3, eval_every=1, steps_per_iteration=15)
+    run(cfg, tmp_path / "u")
+    records = RunFolder(tmp_path / "u").records()
+    flip = records[1]["flip"]  # random flips at the first offer
+    assert records[1]["kind"] == "flip" and flip["executed"] and flip["ok"], flip
+    assert flip["true_rot_err_deg"] < 5.0 and flip["true_pos_err_m"] < 0.01  # re-acquired
+    before = records[0]["psnr"]["psnr_unexposed"]
+    after = records[-1]["psnr"]["psnr_unexposed"]
+    assert after > before + 1.0, (before, after)
+
+
+def test_the_run_command_reports_a_line_per_iteration_and_json(tmp_path):
+    out = tmp_path / "cli"
+    cmd = [sys.executable, "-m", "actnerf_lite", "run", "--object", "rubiks", "--policy", "random", "--no-flip",
+           "--iterations", "1", "--masks", "sim", "--out", str(out), "--json"]
+    p = subprocess.run(cmd, capture_output=True, text=True, timeout=600)
+    assert p.returncode == 0, p.stderr
+    final = json.loads(p.stdout.strip().splitlines()[-1])
+    assert final["iterations"] == 1 and set(final["seconds"]) >= {"train", "decide", "move_capture", "evaluate"}
+    lines = [ln for ln in p.stderr.splitlines() if ln.startswith("it ")]
+    assert len(lines) == 2 and "PSNR" in lines[-1]
+    again = subprocess.run(cmd, capture_output=True, text=True, timeout=600)
+    assert again.returncode == 2 and "--resume" in again.stderr and "Traceback" not in again.stderr
+    bad = subprocess.run(cmd[:4] + ["--object", "teapot"], capture_output=True, text=True, timeout=600)
+    assert bad.returncode == 2 and "unknown object" in bad.stderr
