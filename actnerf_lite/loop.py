@@ -604,6 +604,27 @@ class ActiveLearningLoop:
 
 
 # ---------------------------------------------------------------------------------- helpers
+def describe(rec: dict, total: int) -> str:
+    """One line about a finished iteration (what ``run`` prints per iteration)."""
+    k = rec["iteration"]
+    head = f"it {k:2d}/{total}"
+    if rec.get("kind") == "start":
+        body = f"start: {rec['views']} views"
+    else:
+        kind = rec.get("kind", "?")
+        body = (f"{kind:4s} {rec.get('arm', ''):5s} U {rec.get('U', float('nan')):6.3f} "
+                f"cost {rec.get('cumulative_cost', 0.0):5.2f}")
+        if "flip" in rec:
+            f = rec["flip"]
+            body += f"  flip {'ok' if f.get('ok') else 'FAILED'}"
+            if "true_rot_err_deg" in f:
+                body += f" (pose error {f['true_rot_err_deg']:.1f} deg / {1000 * f['true_pos_err_m']:.0f} mm)"
+    if "psnr" in rec:
+        q = rec["psnr"]
+        body += f"  PSNR {q['psnr']:5.2f} dB (exposed {q['psnr_exposed']:5.2f}, unexposed {q['psnr_unexposed']:5.2f})"
+    return f"{head} {body}  {sum(rec['seconds'].values()):5.1f} s"
+
+
 def _kit_version() -> str:
     from actnerf_lite import __version__
 

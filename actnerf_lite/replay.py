@@ -8,6 +8,7 @@ surface (marching cubes of the final model) at the object's believed pose.
 """
 from __future__ import annotations
 
+import json
 from pathlib import Path
 from typing import Sequence
 
@@ -90,8 +91,6 @@ def save_replay(loop, path: str | Path, mesh=None, fps: float = 4.0) -> Path:
 
 def _training_cameras(loop) -> tuple[np.ndarray, np.ndarray]:
     """World poses of the training cameras when they were taken, and their iteration."""
-    import json
-
     file = loop.folder.captures_dir / "captures.jsonl"
     if not file.exists():
         return np.zeros((0, 4, 4)), np.zeros(0)
@@ -105,3 +104,96 @@ def _body_pose(data, body: int) -> np.ndarray:
     T[:3, :3] = data.xmat[body].reshape(3, 3)
     T[:3, 3] = data.xpos[body]
     return T
+
+
+# ---------------------------------------------------------------------------------- notebooks
+def load_run(folder: str | Path) -> tuple[dict, list[dict], dict | None]:
+    """(config, iteration records, final metrics or None) of a run folder."""
+    from actnerf_lite.runfolder import RunFolder
+
+    f = RunFolder(folder)
+    metrics = json.loads(f.metrics_path.read_text()) if f.finished else None
+    return f.read_config()["loop"], f.records(), metrics
+
+
+def plot_psnr_runs(runs: dict[str, str | Path], path: str | Path | None = None):
+    """Exposed and unexposed PSNR against the iteration for several runs ({label: folder}), one
+    panel each, flips marked. Returns the figure (saved to ``path`` when given)."""
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(1, 2, figsize=(11, 4), sharey=True)
+    for n, (label, folder) in enumerate(runs.items()):
+        _, records, _ = load_run(folder)
+        ev = [r for r in records if "psnr" in r]
+        it = [r["iteration"] for r in ev]
+        for a, key in zip(ax, ("psnr_exposed", "psnr_unexposed")):
+            a.plot(it, [r["psnr"][key] for r in ev], "-o", c=f"C{n}", label=label)
+            for k in flip_iterations(records):
+                a.axvline(k, c=f"C{n}", ls="--", lw=1)
+    ax[0].set_title("exposed views (camera above the object's centre)")
+    ax[1].set_title("unexposed views (camera below the centre)")
+    for a in ax:
+        a.set_xlabel("iteration")
+        a.grid(alpha=0.3)
+    ax[0].set_ylabel("PSNR of the ensemble mean (dB)")
+    ax[0].legend(title="dashed: flip", fontsize=8)
+    fig.tight_layout()
+    if path is not None:
+        fig.savefig(path, dpi=110)
+    return fig
+
+
+def embed_page(path: str | Path, height: int = 520):
+    """An HTML page (e.g. replay.html) embedded in a notebook cell as an iframe that carries the
+    page itself (``srcdoc``), so the saved notebook still shows it without a server."""
+    import html
+
+    from IPython.display import HTML
+
+    page = Path(path).read_text(encoding="utf-8")
+    return HTML(f'<iframe srcdoc="{html.escape(page, quote=True)}" style="width: 100%; height: {height}px; '
+                f'border: none"></iframe>')
+
+
+def load_model(path: str | Path):
+    """A learner saved in a run folder (``model.pt``, ``before_flip.pt``)."""
+    from actnerf_lite.ensemble import NerfEnsemble
+
+    return NerfEnsemble.load(path)
+
+
+def below_views(folder: str | Path, n: int = 4, path: str | Path | None = None):
+    """Ground truth and the model's renders from below the object (unexposed validation views),
+    before the flip (``before_flip.pt``) and at the end (``model.pt``). Returns the figure."""
+    import matplotlib.pyplot as plt
+
+    from actnerf_lite.cameras import Intrinsics
+    from actnerf_lite.objects import load_object
+    from actnerf_lite.views import GroundTruthRenderer, exposed_mask, validation_poses
+
+    folder = Path(folder)
+    cfg, _, _ = load_run(folder)
+    obj = load_object(cfg["object"])
+    intr = Intrinsics(cfg["image_size"], cfg["image_size"], 45.0)
+    poses = validation_poses(obj, cfg["n_validation"])
+    below = poses[~exposed_mask(poses)]
+    below = below[np.argsort(below[:, 2, 3])[:n]]  # the lowest cameras
+    with GroundTruthRenderer(obj, intr) as r:
+        truth = r.render(below).rgb
+    rows = [("ground truth", truth)]
+    for name, label in (("before_flip.pt", "model before the flip"), ("model.pt", "model at the end")):
+        if (folder / name).exists():
+            rows.append((label, load_model(folder / name).render(below, intr).mean_rgb.clamp(0, 1).cpu().numpy()))
+    fig, ax = plt.subplots(len(rows), n, figsize=(2.3 * n, 2.4 * len(rows)), squeeze=False)
+    for i, (label, images) in enumerate(rows):
+        for j in range(n):
+            ax[i, j].imshow(images[j])
+            ax[i, j].set_xticks([])
+            ax[i, j].set_yticks([])
+            elev = np.degrees(np.arcsin(below[j, 2, 3] / np.linalg.norm(below[j, :3, 3])))
+            ax[i, j].set_title(f"{label}\nelevation {elev:.0f}°" if j == 0 else f"elevation {elev:.0f}°", fontsize=8)
+    fig.suptitle(f"{obj.name} seen from below")
+    fig.tight_layout()
+    if path is not None:
+        fig.savefig(path, dpi=110)
+    return fig

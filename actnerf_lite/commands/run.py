@@ -38,30 +38,10 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--json", action="store_true", help="print the final metrics as one JSON object on the last line")
 
 
-def _line(rec: dict, total: int) -> str:
-    k = rec["iteration"]
-    head = f"it {k:2d}/{total}"
-    if rec.get("kind") == "start":
-        body = f"start: {rec['views']} views"
-    else:
-        kind = rec.get("kind", "?")
-        body = (f"{kind:4s} {rec.get('arm', ''):5s} U {rec.get('U', float('nan')):6.3f} "
-                f"cost {rec.get('cumulative_cost', 0.0):5.2f}")
-        if "flip" in rec:
-            f = rec["flip"]
-            body += f"  flip {'ok' if f.get('ok') else 'FAILED'}"
-            if "true_rot_err_deg" in f:
-                body += f" (pose error {f['true_rot_err_deg']:.1f} deg / {1000 * f['true_pos_err_m']:.0f} mm)"
-    if "psnr" in rec:
-        q = rec["psnr"]
-        body += f"  PSNR {q['psnr']:5.2f} dB (exposed {q['psnr_exposed']:5.2f}, unexposed {q['psnr_unexposed']:5.2f})"
-    return f"{head} {body}  {sum(rec['seconds'].values()):5.1f} s"
-
-
 def run(args: argparse.Namespace) -> dict:
     from dataclasses import replace
 
-    from actnerf_lite.loop import ActiveLearningLoop, default_run_dir
+    from actnerf_lite.loop import ActiveLearningLoop, default_run_dir, describe
     from actnerf_lite.progress import progress
 
     cfg = replace(_DEFAULTS, object=args.object, policy=args.policy, flip=args.flip, iterations=args.iterations,
@@ -73,7 +53,7 @@ def run(args: argparse.Namespace) -> dict:
 
     def report(rec: dict) -> None:
         bar.update(1)
-        line = _line(rec, loop.cfg.iterations)
+        line = describe(rec, loop.cfg.iterations)
         if terminal:
             bar.set_postfix(last=line[:60])
         print(line, file=sys.stderr, flush=True)
