@@ -415,7 +415,9 @@ class ActiveLearningLoop:
 
     def _recover(self, nominals: list[np.ndarray]) -> dict:
         """Recovery captures around the intended pose, iNeRF re-acquisition from each nominal (the
-        lowest loss wins), one retry from other cameras when the loss is not trusted."""
+        lowest loss wins); trusted when its loss per image is at most RECOVERY_TRUST_RATIO times
+        the same loss on pre-flip training views at their known poses, else one retry from other
+        cameras, starting from the best pose so far."""
         from actnerf_lite.configs import RecoveryConfig
         from actnerf_lite.pose_recovery import reacquire
 
@@ -429,16 +431,16 @@ class ActiveLearningLoop:
                 continue
             for T_nom in nominals if best is None else [best.T_world_obj]:
                 rec = reacquire(self.learner, captures, self.intr, T_nom, config=config)
-                if best is None or rec.loss < best.loss:
+                if best is None or rec.loss_per_image < best.loss_per_image:
                     best = rec
-            if best.loss <= RECOVERY_TRUST_RATIO * reference:
+            if best.loss_per_image <= RECOVERY_TRUST_RATIO * reference:
                 break
         if best is None:
             return {"T_world_obj": nominals[0], "recovery_trusted": False, "recovery_attempts": attempts,
                     "recovery_note": "no recovery capture could be taken; kept the intended pose"}
-        return {"T_world_obj": best.T_world_obj, "recovery_loss": float(best.loss),
+        return {"T_world_obj": best.T_world_obj, "recovery_loss": float(best.loss_per_image),
                 "recovery_reference_loss": float(reference),
-                "recovery_trusted": bool(best.loss <= RECOVERY_TRUST_RATIO * reference),
+                "recovery_trusted": bool(best.loss_per_image <= RECOVERY_TRUST_RATIO * reference),
                 "recovery_attempts": attempts, "recovery_seconds": float(best.seconds)}
 
     def _recovery_captures(self, T_nominal: np.ndarray, azimuth0_deg: float) -> list:
@@ -458,14 +460,14 @@ class ActiveLearningLoop:
         return out
 
     def _reference_loss(self, config) -> float:
-        """The recovery loss of the model on its own latest training views at their known poses:
-        what a correct recovery can reach."""
-        from actnerf_lite.pose_recovery import reacquire
+        """The recovery loss per image of the model on its own latest training views at their
+        known poses: what a correct recovery can reach."""
+        from actnerf_lite.pose_recovery import pose_loss
 
         views = self.dataset.views[-self.cfg.recovery_views:]
         T_wo = self.wc.believed_object_pose
-        caps = [(np.round(v.rgb * 255).astype(np.uint8), v.mask, T_wo @ v.T_obj_cam) for v in views]
-        return float(reacquire(self.learner, caps, self.intr, T_wo, config=config.evaluate_only()).loss)
+        caps = [(v.rgb, v.mask, T_wo @ v.T_obj_cam) for v in views]
+        return pose_loss(self.learner, caps, self.intr, T_wo, config)
 
     # ------------------------------------------------------------------ learning and metrics
     def _train(self, steps: int) -> None:

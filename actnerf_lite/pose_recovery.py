@@ -382,6 +382,20 @@ def check_config(cfg: RecoveryConfig) -> RecoveryConfig:
     return cfg
 
 
+def pose_loss(ensemble, captures: Sequence[Any], intr: Intrinsics, T_world_obj: np.ndarray,
+              config: RecoveryConfig | None = None) -> float:
+    """The loss per image of one object pose against captures: the referee loss
+    :func:`reacquire` ranks its runs by (same pixels, renderer and image loss), e.g. the loss a
+    correct recovery can reach, measured on views whose poses are known."""
+    cfg = check_config(config if config is not None else RecoveryConfig())
+    T = geo.check_finite_pose(T_world_obj, "T_world_obj")
+    used = list(captures) if cfg.multi else [captures[0]]
+    images, wintr = prepare_captures(used, intr, cfg.work_image_size, max_pixels=cfg.polish_pixels, seed=cfg.seed + 1)
+    renderer = mean_field(ensemble) if cfg.model == "mean-field" else ensemble
+    with torch_threads(cfg.threads):
+        return PoseLoss(renderer, images, wintr, T, cfg.loss, cfg.n_samples).pose_loss(T) / len(images)
+
+
 def reacquire(ensemble, captures: Sequence[Any], intr: Intrinsics, T_world_obj_nominal: np.ndarray,
               config: RecoveryConfig | None = None, progress: bool = False) -> Recovery:
     """Recover the object pose from captures taken after a flip.
