@@ -15,20 +15,20 @@ from actnerf_lite.config import fast_or
 
 @dataclass
 class FitConfig:
-    """Optimisation settings (defaults measured on 2 CPU cores, see ``python -m actnerf_lite bench``)."""
+    """NeRF training settings and the default training budget (``python -m actnerf_lite bench``
+    measures them on this machine; the ensemble's module docstring explains the occupancy
+    scheme)."""
 
+    #: default budget in steps of ``fit``, ``fit_object`` and the fits of ``reproduce table3``:
+    #: reproducible, unlike seconds (``--seconds`` stays an option for benchmarks)
+    steps: int = field(default_factory=lambda: fast_or(400, 60))
     batch_rays: int = 4096
     n_samples: int = 64  # samples per ray inside the cube
     lr: float = 0.1
-    mask_weight: float = 0.1  # opacity vs mask (segmented images)
-    # total variation, added straight to the grid gradient; 0 by default: at these settings any
-    # weight large enough to matter lowered the held-out PSNR per step
-    tv_density: float = 0.0
-    tv_colour: float = 0.0
     lr_decay_steps: int = 2000  # lr halves every this many steps
-    warmup_steps: int = 30  # steps before the occupancy grid follows the learned density
+    mask_weight: float = 0.1  # opacity vs mask (segmented images)
+    warmup_steps: int = 30  # steps after each space carving before the occupancy follows the density
     occupancy_every: int = 16  # refresh the occupancy grid every this many steps
-
 
 
 @dataclass

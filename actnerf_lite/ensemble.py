@@ -1,18 +1,28 @@
 """The NeRF ensemble: M members trained on the same images from distinct random initialisations.
 
 The prediction is the members' mean; their disagreement (eq. 3-5) is the uncertainty that drives
-next-best-view selection. Training is time- or step-budgeted and warm-startable: calling
-:meth:`NerfEnsemble.fit` again continues from the current grids and optimiser state, which is
-what the active-learning loop does after each new capture.
+next-best-view selection. Training is step-budgeted (``seconds`` is an option for benchmarks) and
+warm-startable: calling :meth:`NerfEnsemble.fit` again continues from the current grids, optimiser
+and random-number state, which is what the active-learning loop does after each new capture, and
+a saved ensemble continues exactly as if it had never stopped.
+
+Empty-space skipping. Samples in cells that the occupancy grid marks empty are never evaluated.
+The grid starts as the space carving of every view (a cell is empty when a segmented view sees it
+as background) and, after ``warmup_steps``, follows the learned density (inside the carving) every
+``occupancy_every`` steps. When the dataset has grown since the last carving (new views, e.g. of
+the underside after a flip), the grid is reset to the carving of ALL views before training, so that
+space the density had emptied can be filled again by what the new views show.
 """
 from __future__ import annotations
 
+import dataclasses
+import pickle
 import time
 from dataclasses import dataclass
+from pathlib import Path
 
 import numpy as np
 import torch
-from tqdm.auto import tqdm
 
 from actnerf_lite.cameras import Intrinsics, project_points, rays_from_poses
 from actnerf_lite.config import device as default_device
@@ -20,7 +30,11 @@ from actnerf_lite.config import fast_or
 from actnerf_lite.configs import FitConfig
 from actnerf_lite.dataset import ViewDataset
 from actnerf_lite.fields import VoxelEnsembleField
+from actnerf_lite.progress import progress as progress_report
 from actnerf_lite.rendering import RayOutputs, render_rays
+
+#: Written into every saved state; :meth:`NerfEnsemble.load` refuses files without it.
+STATE_FORMAT = "actnerf_lite.NerfEnsemble/2"
 
 
 @dataclass
@@ -61,9 +75,7 @@ class EnsembleRender:
 def carve_occupancy(points: torch.Tensor, dataset: ViewDataset, dilate_px: int = 2) -> torch.Tensor:
     """Space carving: a point is empty if some segmented view sees it outside the object's mask.
 
-    Only an acceleration structure for the first steps (samples in carved cells are skipped); the
-    densities themselves are learned. Points outside every view, or seen only by unsegmented
-    views, stay occupied.
+    Points outside every view, or seen only by unsegmented views, stay occupied. Returns (P,) bool.
     """
     from scipy.ndimage import binary_dilation
 
@@ -90,9 +102,9 @@ class NerfEnsemble:
     Args:
         half_size: half the side of the modelled cube in the object frame (metres).
         members: ensemble size M (paper: 5).
-        resolution: voxels per side (fast mode default: 32).
+        resolution: voxels per side (default 64, fast 32).
         seed: seed of the members' initialisation and of the ray sampling.
-        config: optimisation settings.
+        config: optimisation settings (:class:`actnerf_lite.configs.FitConfig`).
     """
 
     def __init__(self, half_size: float, members: int = 5, resolution: int | None = None,
@@ -100,13 +112,17 @@ class NerfEnsemble:
                  device: torch.device | str | None = None) -> None:
         self.device = torch.device(device) if device is not None else default_device()
         self.resolution = resolution if resolution is not None else fast_or(64, 32)
-        self.field = VoxelEnsembleField(members, self.resolution, half_size, seed).to(self.device)
-        self.config = config or FitConfig()
+        self.config = config if config is not None else FitConfig()
         self.seed = seed
+        self.field = VoxelEnsembleField(members, self.resolution, half_size, seed).to(self.device)
         self.generator = torch.Generator(device=self.device).manual_seed(seed)
-        self.optimizer = torch.optim.Adam(self.field.parameters(), lr=self.config.lr, eps=1e-12)
+        self.optimizer = self._new_optimizer()
         self.total_steps = 0
         self.total_seconds = 0.0
+        self.carved_views = 0  # views in the dataset when the occupancy grid was last reset
+        self.steps_since_carve = 0
+        # the space carving of those views (cells no view saw as background), (occ_res^3,) bool
+        self.carved = torch.ones_like(self.field.occupancy)
 
     @property
     def members(self) -> int:
@@ -116,26 +132,44 @@ class NerfEnsemble:
     def half_size(self) -> float:
         return self.field.half_size
 
+    def _new_optimizer(self) -> torch.optim.Adam:
+        # fused: one kernel for the whole table (~7x faster than the per-op update on a CPU)
+        return torch.optim.Adam(self.field.parameters(), lr=self.config.lr, eps=1e-12, fused=True)
+
     # ------------------------------------------------------------------ training
+    def reset_occupancy(self, dataset: ViewDataset) -> None:
+        """Reset the occupancy grid to the space carving of all of ``dataset``'s views; it follows
+        the learned density again ``warmup_steps`` steps later (done by :meth:`fit` whenever the
+        dataset has grown since the last reset)."""
+        self.carved = carve_occupancy(self.field.cell_centres(), dataset).to(self.device)
+        self.field.occupancy.copy_(self.carved)
+        self.carved_views = len(dataset)
+        self.steps_since_carve = 0
+
     def fit(self, dataset: ViewDataset, steps: int | None = None, seconds: float | None = None,
             progress: bool = True, callback=None) -> FitReport:
         """Train all members on the dataset's rays (warm-started from the current state).
 
-        Stops after ``steps`` steps or ``seconds`` wall seconds, whichever comes first (at least one
-        of them must be given). ``callback(step, ensemble)``, if given, runs every 50 steps.
+        Stops after ``steps`` steps or ``seconds`` wall seconds, whichever comes first; with
+        neither, after ``config.steps`` steps. ``steps`` is the reproducible budget, ``seconds``
+        an option for benchmarks. ``callback(step, ensemble)``, if given, runs every 50 steps.
         """
         if steps is None and seconds is None:
-            raise ValueError("give fit() a budget: steps=..., seconds=... or both")
+            steps = self.config.steps
+        if steps is not None and steps < 0:
+            raise ValueError(f"steps must be >= 0, got {steps}")
+        if seconds is not None and not seconds > 0:
+            raise ValueError(f"seconds must be positive, got {seconds}")
         pool = dataset.ray_pool(self.half_size, self.device)
         if len(pool) == 0:
             raise ValueError("no training ray passes through the object's cube: check the poses")
         cfg = self.config
         n = len(pool)
-        if self.total_steps == 0:
-            self.field.occupancy.copy_(carve_occupancy(self.field.cell_centres(), dataset).to(self.device))
+        if len(dataset) != self.carved_views:
+            self.reset_occupancy(dataset)
         losses: list[float] = []
         t0 = time.perf_counter()
-        bar = tqdm(total=steps, desc="fit", disable=not progress, leave=False)
+        bar = progress_report(total=steps, desc="fit", enabled=progress)
         step = 0
         while True:
             if steps is not None and step >= steps:
@@ -150,17 +184,17 @@ class NerfEnsemble:
             loss = ((out.rgb - target[None]) ** 2).sum(-1).mean(-1).sum()
             if cfg.mask_weight > 0:
                 loss = loss + cfg.mask_weight * ((out.opacity - pool.mask[idx][None]) ** 2).mean(-1).sum()
-            self.optimizer.zero_grad(set_to_none=False)
+            self.optimizer.zero_grad(set_to_none=True)  # backward then hands over its fresh gradient
             loss.backward()
-            self.field.add_tv_grad(cfg.tv_density, cfg.tv_colour)
             lr = cfg.lr * 0.5 ** (self.total_steps / cfg.lr_decay_steps)
             for group in self.optimizer.param_groups:
                 group["lr"] = lr
             self.optimizer.step()
             step += 1
             self.total_steps += 1
-            if self.total_steps >= cfg.warmup_steps and self.total_steps % cfg.occupancy_every == 0:
-                self.field.update_occupancy()
+            self.steps_since_carve += 1
+            if self.steps_since_carve >= cfg.warmup_steps and self.total_steps % cfg.occupancy_every == 0:
+                self.field.update_occupancy(allowed=self.carved)
             losses.append(loss.item() / self.members)
             bar.update(1)
             if step % 25 == 0:
@@ -195,8 +229,8 @@ class NerfEnsemble:
                     chunk: int = 32768, with_weights: bool = False) -> RayOutputs:
         """Render flat rays (R, 3) in chunks; differentiable when called under autograd."""
         ns = n_samples or self.config.n_samples
-        parts = [render_rays(self.field, origins[i:i + chunk], dirs[i:i + chunk], self.half_size, ns)
-                 for i in range(0, origins.shape[0], chunk)]
+        parts = [render_rays(self.field, origins[i:i + chunk], dirs[i:i + chunk], self.half_size, ns,
+                             with_weights=with_weights) for i in range(0, origins.shape[0], chunk)]
         return RayOutputs(
             rgb=torch.cat([p.rgb for p in parts], 1),
             depth=torch.cat([p.depth for p in parts], 1),
@@ -205,31 +239,96 @@ class NerfEnsemble:
             t=torch.cat([p.t for p in parts], 0) if with_weights else torch.empty(0),
         )
 
+    def mean_field(self) -> "NerfEnsemble":
+        """A one-member ensemble whose grid holds the members' mean density and mean colour.
+
+        Rendering it costs one member instead of M; where the members agree (a well-fitted model,
+        which is when pose recovery runs) its image is the ensemble-mean image.
+        """
+        out = NerfEnsemble(self.half_size, 1, self.resolution, self.seed, self.config, self.device)
+        out.field = self.field.mean_member()
+        out.optimizer = out._new_optimizer()
+        out.carved = self.carved.clone()
+        out.total_steps = self.total_steps
+        return out
+
     # ------------------------------------------------------------------ persistence
     def state_dict(self) -> dict:
-        """Everything needed to resume: grids, optimiser state, settings."""
+        """Everything needed to continue training bit for bit, as tensors and plain values only:
+        the table, the occupancy grid and its carving, the optimiser state, the random-number
+        state, the step counters and the settings."""
         return {
-            "table": self.field.table.detach().cpu(),
-            "optimizer": self.optimizer.state_dict(),
+            "format": STATE_FORMAT,
             "half_size": self.half_size,
             "members": self.members,
             "resolution": self.resolution,
             "seed": self.seed,
-            "config": self.config.__dict__,
+            "config": dataclasses.asdict(self.config),
+            "table": self.field.table.detach().cpu().clone(),
+            "occupancy": self.field.occupancy.cpu().clone(),
+            "carved": self.carved.cpu().clone(),
+            "optimizer": self.optimizer.state_dict(),
+            "generator": self.generator.get_state(),
             "total_steps": self.total_steps,
+            "total_seconds": self.total_seconds,
+            "carved_views": self.carved_views,
+            "steps_since_carve": self.steps_since_carve,
         }
 
-    def save(self, path) -> None:
-        """Save to a file (``torch.save``)."""
+    def load_state_dict(self, state: dict) -> None:
+        """Restore a state from :meth:`state_dict` (same members, resolution and cube)."""
+        _check_state(state)
+        for key in ("members", "resolution", "half_size"):
+            if state[key] != getattr(self, key):
+                raise ValueError(f"the saved ensemble has {key}={state[key]}, this one {getattr(self, key)}")
+        self.config = FitConfig(**state["config"])
+        self.seed = int(state["seed"])
+        with torch.no_grad():
+            self.field.table.copy_(state["table"])
+            self.field.occupancy.copy_(state["occupancy"])
+        self.carved = state["carved"].to(self.device).clone()
+        self.optimizer = self._new_optimizer()
+        self.optimizer.load_state_dict(state["optimizer"])
+        self.generator.set_state(state["generator"])
+        self.total_steps = int(state["total_steps"])
+        self.total_seconds = float(state["total_seconds"])
+        self.carved_views = int(state["carved_views"])
+        self.steps_since_carve = int(state["steps_since_carve"])
+
+    @classmethod
+    def from_state_dict(cls, state: dict, device: torch.device | str | None = None) -> "NerfEnsemble":
+        """A new ensemble holding a state from :meth:`state_dict`."""
+        _check_state(state)
+        ens = cls(state["half_size"], state["members"], state["resolution"], state["seed"],
+                  FitConfig(**state["config"]), device)
+        ens.load_state_dict(state)
+        return ens
+
+    def save(self, path: str | Path) -> None:
+        """Save to a file: :meth:`state_dict` written by ``torch.save`` (tensors and plain values)."""
         torch.save(self.state_dict(), path)
 
     @classmethod
-    def load(cls, path, device=None) -> "NerfEnsemble":
-        """Load an ensemble saved with :meth:`save`."""
-        s = torch.load(path, map_location="cpu", weights_only=False)
-        ens = cls(s["half_size"], s["members"], s["resolution"], s["seed"], FitConfig(**s["config"]), device)
-        with torch.no_grad():
-            ens.field.table.copy_(s["table"])
-        ens.optimizer.load_state_dict(s["optimizer"])
-        ens.total_steps = s["total_steps"]
-        return ens
+    def load(cls, path: str | Path, device: torch.device | str | None = None) -> "NerfEnsemble":
+        """Load an ensemble saved with :meth:`save`.
+
+        The file is read with ``torch.load(weights_only=True)``, which builds tensors and plain
+        values only, so a file crafted to run code when unpickled is refused, not executed.
+        """
+        path = Path(path)
+        if not path.is_file():
+            raise FileNotFoundError(f"no saved ensemble at {path}")
+        try:
+            state = torch.load(path, map_location="cpu", weights_only=True)
+        except (pickle.UnpicklingError, RuntimeError, EOFError, ValueError) as exc:
+            raise ValueError(f"{path} is not a model saved by actnerf_lite (NerfEnsemble.save), so it was "
+                             f"not loaded: {str(exc).splitlines()[0]}") from None
+        if not isinstance(state, dict) or state.get("format") != STATE_FORMAT:
+            raise ValueError(f"{path} is not a model saved by actnerf_lite (NerfEnsemble.save): "
+                             f"it lacks the format tag {STATE_FORMAT!r}; re-save it with this version of the kit")
+        return cls.from_state_dict(state, device)
+
+
+def _check_state(state: dict) -> None:
+    if not isinstance(state, dict) or state.get("format") != STATE_FORMAT:
+        raise ValueError(f"not an ensemble state of this kit (expected format {STATE_FORMAT!r})")

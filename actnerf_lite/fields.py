@@ -19,12 +19,45 @@ import torch
 import torch.nn.functional as F
 
 
+def _corner_offsets(R: int, device: torch.device) -> torch.Tensor:
+    """Offsets of a cell's 8 corners in the flattened (z, y, x) table of resolution R."""
+    return torch.tensor([(dz * R + dy) * R + dx for dz in (0, 1) for dy in (0, 1) for dx in (0, 1)],
+                        device=device)
+
+
+class _WeightedRows(torch.autograd.Function):
+    """``out[p] = sum_k w[p, k] table[idx[p, k]]``, forward by ``embedding_bag``.
+
+    The backward scatters the gradient into the table with one ``index_add_`` per corner, ~3x
+    faster on a CPU than ``embedding_bag``'s own backward (which sorts the indices first), and
+    computes the gradient of the weights (used when points move, e.g. in pose recovery) only when
+    asked for.
+    """
+
+    @staticmethod
+    def forward(ctx, table: torch.Tensor, idx: torch.Tensor, w: torch.Tensor) -> torch.Tensor:
+        ctx.save_for_backward(table, idx, w)
+        return F.embedding_bag(idx, table, per_sample_weights=w, mode="sum")
+
+    @staticmethod
+    def backward(ctx, grad: torch.Tensor):
+        table, idx, w = ctx.saved_tensors
+        grad_table = grad_w = None
+        if ctx.needs_input_grad[0]:
+            grad_table = torch.zeros_like(table)
+            for k in range(idx.shape[1]):
+                grad_table.index_add_(0, idx[:, k], grad * w[:, k:k + 1])
+        if ctx.needs_input_grad[2]:
+            grad_w = torch.stack([(F.embedding(idx[:, k], table) * grad).sum(-1) for k in range(idx.shape[1])], 1)
+        return grad_table, None, grad_w
+
+
 def trilinear(table: torch.Tensor, x: torch.Tensor, resolution: int) -> torch.Tensor:
     """Trilinear interpolation of a (R^3, C) table at points ``x`` (P, 3) in ``[-1, 1]^3``.
 
-    Corner ``(0, 0, 0)`` sits at -1 and corner ``R - 1`` at +1 (``align_corners=True``). Implemented
-    with ``embedding_bag`` (a weighted sum of 8 rows per point): on a CPU this is ~10x faster than
-    ``grid_sample`` in 3-D with many channels, forward and backward.
+    Corner ``(0, 0, 0)`` sits at -1 and corner ``R - 1`` at +1 (``align_corners=True``). A weighted
+    sum of 8 rows per point (``embedding_bag``): on a CPU this is ~10x faster than ``grid_sample``
+    in 3-D with many channels, forward and backward. Differentiable in ``table`` and ``x``.
     """
     R = resolution
     u = ((x.clamp(-1.0, 1.0) + 1.0) * 0.5 * (R - 1))
@@ -32,15 +65,13 @@ def trilinear(table: torch.Tensor, x: torch.Tensor, resolution: int) -> torch.Te
     f = u - u0
     i0 = u0.long()
     base = (i0[:, 2] * R + i0[:, 1]) * R + i0[:, 0]
-    offs = torch.tensor([(dz * R + dy) * R + dx for dz in (0, 1) for dy in (0, 1) for dx in (0, 1)],
-                        device=x.device)
-    idx = base[:, None] + offs[None]
+    idx = base[:, None] + _corner_offsets(R, x.device)[None]
     fz, fy, fx = f[:, 2:3], f[:, 1:2], f[:, 0:1]
     wz = torch.cat([1 - fz, fz], 1)[:, :, None, None]
     wy = torch.cat([1 - fy, fy], 1)[:, None, :, None]
     wx = torch.cat([1 - fx, fx], 1)[:, None, None, :]
     w = (wz * wy * wx).reshape(-1, 8)
-    return F.embedding_bag(idx, table, per_sample_weights=w, mode="sum")
+    return _WeightedRows.apply(table, idx, w)
 
 
 class VoxelEnsembleField(torch.nn.Module):
@@ -50,12 +81,13 @@ class VoxelEnsembleField(torch.nn.Module):
         members: ensemble size M.
         resolution: voxels per side R.
         half_size: h, half the side of the modelled cube (metres).
-        seed: base seed; member ``k`` is initialised from its own generator (``seed``, ``k``).
+        seed: base seed; member ``k`` is initialised from its own generator (``seed``, ``k``);
+            None leaves the table at zero for the caller to fill.
         init_bound: half-width of the uniform draws of the colour logits (see :meth:`reset`).
     """
 
     def __init__(self, members: int = 5, resolution: int = 64, half_size: float = 0.15,
-                 seed: int = 0, init_bound: float = 2.5) -> None:
+                 seed: int | None = 0, init_bound: float = 2.5) -> None:
         super().__init__()
         if members < 1:
             raise ValueError(f"members must be >= 1, got {members}")
@@ -73,7 +105,10 @@ class VoxelEnsembleField(torch.nn.Module):
         # coarse occupancy (cells of 2 voxels): samples in empty cells are skipped entirely
         self.occ_res = max(resolution // 2, 2)
         self.register_buffer("occupancy", torch.ones(self.occ_res**3, dtype=torch.bool))
-        self.reset(seed)
+        if seed is None:
+            torch.nn.init.zeros_(self.table)
+        else:
+            self.reset(seed)
 
     def grid(self) -> torch.Tensor:
         """The table as a (R, R, R, 4M) grid indexed [z, y, x, channel] (a view, no copy)."""
@@ -107,15 +142,17 @@ class VoxelEnsembleField(torch.nn.Module):
         return sig.mean(-1) if member is None else sig[..., member]
 
     @torch.no_grad()
-    def update_occupancy(self, min_alpha: float = 0.05) -> float:
+    def update_occupancy(self, min_alpha: float = 0.05, allowed: torch.Tensor | None = None) -> float:
         """Mark the cells where some member's density makes one voxel at least ``min_alpha`` opaque,
-        dilated by one cell so that surfaces can still move. Returns the occupied share."""
+        dilated by one cell so that surfaces can still move, and (when given) only among the
+        ``allowed`` cells (Ro^3,) bool, e.g. those that no view saw as background.
+        Returns the occupied share."""
         Ro = self.occ_res
         thr = -math.log(1.0 - min_alpha) * self.sigma_scale  # sigma giving that alpha over a voxel
         dens = self.density_grid_all().amax(-1)[None, None]  # (1, 1, R, R, R)
         cells = F.adaptive_max_pool3d(dens, Ro) > thr
-        cells = F.max_pool3d(cells.float(), 3, stride=1, padding=1) > 0
-        self.occupancy.copy_(cells.view(-1))
+        cells = (F.max_pool3d(cells.float(), 3, stride=1, padding=1) > 0).view(-1)
+        self.occupancy.copy_(cells if allowed is None else cells & allowed)
         return float(self.occupancy.float().mean())
 
     def cell_centres(self) -> torch.Tensor:
@@ -146,22 +183,21 @@ class VoxelEnsembleField(torch.nn.Module):
         return sigma, rgb
 
     @torch.no_grad()
-    def add_tv_grad(self, weight_density: float, weight_colour: float) -> None:
-        """Add the gradient of a total-variation penalty straight to the table's gradient.
-
-        Cheaper than building it through autograd: for each axis the gradient of
-        ``w * sum (g[i+1] - g[i])^2`` is ``-2 w (g[i+1] - g[i])`` on the lower voxel and its
-        negative on the upper one.
-        """
-        if self.table.grad is None:
-            self.table.grad = torch.zeros_like(self.table)
+    def mean_member(self) -> "VoxelEnsembleField":
+        """A one-member field holding the members' mean density and mean colour (same grid and
+        occupancy): where the members agree, it renders the ensemble-mean image at 1/M the cost."""
         M = self.members
-        G = self.grid()
-        grad = self.table.grad.view_as(G)
-        w = torch.full((4 * M,), weight_colour, dtype=G.dtype, device=G.device)
-        w[:M] = weight_density
-        for dim in (0, 1, 2):
-            d = torch.diff(G, dim=dim) * (2.0 * w)
-            n = G.shape[dim]
-            grad.narrow(dim, 0, n - 1).sub_(d)
-            grad.narrow(dim, 1, n - 1).add_(d)
+        out = VoxelEnsembleField(1, self.resolution, self.half_size, seed=None, init_bound=self.init_bound)
+        table = self.table.detach()
+        sigma = F.softplus(table[:, :M]).mean(1)
+        colour = torch.sigmoid(table[:, M:].view(-1, M, 3)).mean(1).clamp(1e-4, 1 - 1e-4)
+        out.table[:, 0] = inverse_softplus(sigma)
+        out.table[:, 1:] = torch.logit(colour)
+        out.occupancy.copy_(self.occupancy)
+        return out.to(self.table.device)
+
+
+def inverse_softplus(y: torch.Tensor, floor: float = 1e-6) -> torch.Tensor:
+    """``x`` with ``softplus(x) = y`` (y clamped to at least ``floor``)."""
+    y = y.clamp_min(floor)
+    return y + torch.log(-torch.expm1(-y))

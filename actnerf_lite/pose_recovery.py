@@ -261,27 +261,6 @@ class PoseLoss:
         return self._discrepancy(rgb)
 
 
-def mean_field(ensemble):
-    """A one-member ensemble whose grid holds the members' mean density and mean colour.
-
-    Rendering it costs one member instead of M; where the members agree (a well-fitted model,
-    which is when pose recovery runs) its image is the ensemble-mean image.
-    """
-    from actnerf_lite.ensemble import NerfEnsemble
-
-    f = ensemble.field
-    M = f.members
-    out = NerfEnsemble(f.half_size, 1, f.resolution, ensemble.seed, device=ensemble.device)
-    with torch.no_grad():
-        table = f.table.detach()
-        sigma = torch.nn.functional.softplus(table[:, :M]).mean(1).clamp_min(1e-6)
-        colour = torch.sigmoid(table[:, M:].view(-1, M, 3)).mean(1).clamp(1e-4, 1 - 1e-4)
-        out.field.table[:, 0] = sigma + torch.log(-torch.expm1(-sigma))  # inverse softplus
-        out.field.table[:, 1:] = torch.logit(colour)
-        out.field.occupancy.copy_(f.occupancy)
-    return out
-
-
 # ------------------------------------------------------------------------------------ optimisers
 def _run_scipy(name: str, f: PoseLoss, x0: np.ndarray, max_evals: int) -> np.ndarray:
     """One scipy run; returns the best x it evaluated."""
@@ -388,7 +367,7 @@ def reacquire(ensemble, captures: Sequence[Any], intr: Intrinsics, T_world_obj_n
     if model not in ("mean-field", "ensemble"):
         raise ValueError(f"model must be 'mean-field' or 'ensemble', got {model!r}")
     images, wintr = prepare_captures(used, intr, work_res or 64, max_pixels=max_pixels or 256, seed=seed)
-    renderer = mean_field(ensemble) if model == "mean-field" else ensemble
+    renderer = ensemble.mean_field() if model == "mean-field" else ensemble
     max_evals = max_evals or fast_or(150, 60)
     adam_steps = adam_steps or fast_or(100, 30)
     starts = start_vectors(n_starts, np.random.default_rng(seed))

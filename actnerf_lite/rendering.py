@@ -61,12 +61,12 @@ class RayOutputs:
     rgb: torch.Tensor  # (M, R, 3)
     depth: torch.Tensor  # (M, R) distance along the ray, eq. (1)
     opacity: torch.Tensor  # (M, R)
-    weights: torch.Tensor  # (M, R, N) the alpha_i of eq. (2)
+    weights: torch.Tensor  # (M, R, N) the alpha_i of eq. (2); empty unless asked for
     t: torch.Tensor  # (R, N) sample positions
 
 
 def composite(sigma: torch.Tensor, rgb: torch.Tensor, t: torch.Tensor, delta: torch.Tensor) -> RayOutputs:
-    """Quadrature of eq. (1)-(2).
+    """Quadrature of eq. (1)-(2) on a dense grid of samples (every ray has N of them).
 
     Args:
         sigma: densities (M, R, N), >= 0.
@@ -86,6 +86,33 @@ def composite(sigma: torch.Tensor, rgb: torch.Tensor, t: torch.Tensor, delta: to
     )
 
 
+def composite_packed(sigma: torch.Tensor, rgb: torch.Tensor, t: torch.Tensor, delta: torch.Tensor,
+                     ray: torch.Tensor, n_rays: int) -> tuple[torch.Tensor, ...]:
+    """Eq. (1)-(2) over only the samples that were evaluated: K samples, sorted by ray and, within
+    a ray, by ``t``; skipped samples have zero density, so leaving them out changes nothing.
+
+    Args:
+        sigma: densities (M, K); rgb: colours (M, K, 3); t, delta: positions and bin widths (K,).
+        ray: the ray of each sample (K,), non-decreasing; n_rays: R.
+
+    Returns rgb (M, R, 3), depth (M, R), opacity (M, R) and the weights alpha_i (M, K). The
+    per-ray exclusive sum of the optical thickness is one running sum over all K samples minus
+    its value at each ray's first sample, in float64 so that the difference keeps float32
+    precision however long the running sum grows.
+    """
+    M = sigma.shape[0]
+    tau = sigma * delta
+    run = torch.cumsum(tau.double(), dim=-1) - tau.double()  # exclusive running sum (M, K)
+    counts = torch.bincount(ray, minlength=n_rays)
+    first = (torch.cumsum(counts, 0) - counts)[ray]  # index of each sample's first sample
+    trans = torch.exp(-(run - run[:, first])).to(sigma.dtype)
+    weights = trans * (1.0 - torch.exp(-tau))
+    out_rgb = sigma.new_zeros(M, n_rays, 3).index_add(1, ray, weights[..., None] * rgb)
+    depth = sigma.new_zeros(M, n_rays).index_add(1, ray, weights * t)
+    opacity = sigma.new_zeros(M, n_rays).index_add(1, ray, weights)
+    return out_rgb, depth, opacity, weights
+
+
 def render_rays(
     field: Field,
     origins: torch.Tensor,
@@ -94,36 +121,27 @@ def render_rays(
     n_samples: int,
     jitter: bool = False,
     generator: torch.Generator | None = None,
+    with_weights: bool = False,
 ) -> RayOutputs:
     """Render rays (R, 3) through a field restricted to the cube ``[-h, h]^3``.
 
-    Rays that miss the cube get zero weights (black, zero opacity, zero depth).
+    Rays that miss the cube get zero weights (black, zero opacity, zero depth). When the field
+    has an occupancy grid (``field.occupied(points) -> bool``), only the samples in occupied cells
+    are evaluated and composited (empty-space skipping). ``with_weights`` also returns the
+    weights of every sample, (M, R, N).
     """
     t_near, t_far, _ = ray_box_intersect(origins, dirs, half_size)
     t, delta = sample_bins(t_near, t_far, n_samples, jitter, generator)
-    pts = origins[:, None, :] + dirs[:, None, :] * t[..., None]
     R, N = t.shape
+    pts = (origins[:, None, :] + dirs[:, None, :] * t[..., None]).reshape(-1, 3)
     occupied = getattr(field, "occupied", None)
     if occupied is None:
-        sigma, rgb = field(pts.reshape(-1, 3))
-        M = sigma.shape[0]
-        return composite(sigma.reshape(M, R, N), rgb.reshape(M, R, N, 3), t, delta)
-    # empty-space skipping: evaluate the field only where the occupancy grid says "maybe", and
-    # composite only the rays that meet at least one such sample (the others stay empty)
-    occ = occupied(pts.reshape(-1, 3)).view(R, N)
-    live = occ.any(dim=1).nonzero()[:, 0]
-    keep = occ[live].reshape(-1).nonzero()[:, 0]
-    s_kept, c_kept = field(pts[live].reshape(-1, 3)[keep])
-    M, Rl = s_kept.shape[0], len(live)
-    sigma = s_kept.new_zeros(M, Rl * N).index_copy(1, keep, s_kept).view(M, Rl, N)
-    rgb = c_kept.new_zeros(M, Rl * N, 3).index_copy(1, keep, c_kept).view(M, Rl, N, 3)
-    part = composite(sigma, rgb, t[live], delta[live])
-    if Rl == R:
-        return part
-    return RayOutputs(
-        rgb=part.rgb.new_zeros(M, R, 3).index_copy(1, live, part.rgb),
-        depth=part.depth.new_zeros(M, R).index_copy(1, live, part.depth),
-        opacity=part.opacity.new_zeros(M, R).index_copy(1, live, part.opacity),
-        weights=part.weights.new_zeros(M, R, N).index_copy(1, live, part.weights),
-        t=t,
-    )
+        keep = torch.arange(R * N, device=pts.device)
+    else:
+        keep = occupied(pts).nonzero()[:, 0]  # row-major: sorted by ray, then by t
+    sigma, rgb = field(pts[keep])
+    rgb_out, depth, opacity, w = composite_packed(sigma, rgb, t.reshape(-1)[keep], delta.reshape(-1)[keep],
+                                                  keep // N, R)
+    weights = w.new_zeros(w.shape[0], R * N).index_copy(1, keep, w).view(-1, R, N) if with_weights \
+        else w.new_zeros(0)
+    return RayOutputs(rgb=rgb_out, depth=depth, opacity=opacity, weights=weights, t=t)

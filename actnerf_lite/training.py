@@ -3,11 +3,12 @@
 Used by ``python -m actnerf_lite fit``, the notebooks, the benchmark and the later stages' tests:
 
     >>> from actnerf_lite.training import fit_object
-    >>> run = fit_object("cheezit", kind="top", n_views=20, seconds=20)
+    >>> run = fit_object("cheezit", view_set="top", n_views=20, steps=300)
     >>> run.ensemble.render(run.validation.poses[:4], run.intr).rgb_variance
 """
 from __future__ import annotations
 
+import warnings
 from dataclasses import dataclass
 
 import numpy as np
@@ -34,44 +35,56 @@ class FitRun:
     report: FitReport
 
 
-def default_intrinsics(res: int | None = None) -> Intrinsics:
+def default_intrinsics(image_size: int | None = None) -> Intrinsics:
     """The kit's camera: square images (64 px, 32 in fast mode), 45 degree vertical field of view."""
-    res = res if res is not None else fast_or(64, 32)
-    return Intrinsics(res, res, 45.0)
+    image_size = image_size if image_size is not None else fast_or(64, 32)
+    return Intrinsics(image_size, image_size, 45.0)
 
 
 def fit_object(
     obj: str | ObjectModel = "cheezit",
-    kind: str = "hemisphere",
+    view_set: str = "hemisphere",
     n_views: int | None = None,
-    res: int | None = None,
+    image_size: int | None = None,
     members: int = 5,
-    seconds: float | None = None,
     steps: int | None = None,
+    seconds: float | None = None,
     seed: int = 0,
     size: float | None = None,
     resolution: int | None = None,
     n_validation: int | None = None,
     config: FitConfig | None = None,
     progress: bool = True,
+    *,
+    kind: str | None = None,
+    res: int | None = None,
 ) -> FitRun:
-    """Render training views of ``obj`` (``kind``: "top", "hemisphere" or "sphere"), fit an
+    """Render training views of ``obj`` (``view_set``: "top", "hemisphere" or "sphere"), fit an
     ensemble on them, and render the validation set.
 
-    Defaults (real / fast mode): 30 / 12 views at 64 / 32 px, 30 / 8 s of training, 64 / 32
-    validation views.
+    Defaults (real / fast mode): 30 / 12 views at 64 / 32 px, ``config.steps`` training steps
+    (``FitConfig``: 400 / 60; ``seconds`` stops earlier on the clock, for benchmarks), 64 / 32
+    validation views. ``kind`` and ``res`` are the former names of ``view_set`` and ``image_size``
+    (deprecated).
     """
+    if kind is not None:
+        warnings.warn("fit_object(kind=...) is now view_set=...", DeprecationWarning, stacklevel=2)
+        view_set = kind
+    if res is not None:
+        warnings.warn("fit_object(res=...) is now image_size=...", DeprecationWarning, stacklevel=2)
+        image_size = res
     if isinstance(obj, str):
         obj = load_object(obj, size)
-    intr = default_intrinsics(res)
+    config = config if config is not None else FitConfig()
+    intr = default_intrinsics(image_size)
     n_views = n_views if n_views is not None else fast_or(30, 12)
     if n_views < 1:
         raise ValueError(f"need at least one training view, got {n_views}")
-    if seconds is None and steps is None:
-        seconds = fast_or(30.0, 8.0)
+    if steps is None and seconds is None:
+        steps = config.steps
     renderer = GroundTruthRenderer(obj, intr)
-    train = renderer.render(training_poses(obj, kind, n_views, seed))
-    validation = renderer.render(validation_poses(obj, n_validation or fast_or(64, 32)))
+    train = renderer.render(training_poses(obj, view_set, n_views, seed))
+    validation = renderer.render(validation_poses(obj, n_validation if n_validation is not None else fast_or(64, 32)))
     dataset = ViewDataset()
     dataset.extend(train.rgb, train.mask, train.poses, intr)
     ensemble = NerfEnsemble(obj.box_half_size, members, resolution, seed, config)

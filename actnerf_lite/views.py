@@ -17,8 +17,8 @@ from actnerf_lite.geometry import fibonacci_sphere, hemisphere_fibonacci, look_a
 from actnerf_lite.objects import ObjectModel, add_object_to_spec, configure_flat_lighting, mujoco
 from actnerf_lite.sim.render import SceneRenderer, add_render_camera
 
-#: Elevation bands (degrees) of the training pose sets; ``None`` means the full sphere.
-TRAINING_KINDS: dict[str, tuple[float, float] | None] = {
+#: The training view sets: elevation bands (degrees); ``None`` means the full sphere.
+VIEW_SETS: dict[str, tuple[float, float] | None] = {
     "top": (35.0, 85.0),
     "hemisphere": (10.0, 85.0),
     "sphere": None,
@@ -151,19 +151,19 @@ def exposed_mask(poses: np.ndarray) -> np.ndarray:
     return np.asarray(poses)[:, 2, 3] > 0.0
 
 
-def training_poses(obj: ObjectModel, kind: str, n: int, seed: int) -> np.ndarray:
+def training_poses(obj: ObjectModel, view_set: str, n: int, seed: int) -> np.ndarray:
     """``n`` training cameras looking at the origin, (n, 4, 4).
 
-    ``kind``: ``"top"`` (elevation 35-85 deg), ``"hemisphere"`` (10-85 deg) or ``"sphere"``
+    ``view_set``: ``"top"`` (elevation 35-85 deg), ``"hemisphere"`` (10-85 deg) or ``"sphere"``
     (all directions). Directions are Fibonacci-spread, turned by a seeded random rotation about z;
     radii are ``obj.view_radius`` with a +-5 % seeded jitter.
     """
-    if kind not in TRAINING_KINDS:
-        raise ValueError(f"unknown training pose kind {kind!r}: choose one of {', '.join(TRAINING_KINDS)}")
+    if view_set not in VIEW_SETS:
+        raise ValueError(f"unknown view set {view_set!r}: choose one of {', '.join(VIEW_SETS)}")
     if n <= 0:
         raise ValueError(f"n must be positive, got {n}")
     rng = np.random.default_rng(seed)
-    band = TRAINING_KINDS[kind]
+    band = VIEW_SETS[view_set]
     dirs = fibonacci_sphere(n) if band is None else hemisphere_fibonacci(n, 1.0, *band)
     dirs = dirs @ Rotation.from_euler("z", rng.uniform(0.0, 2 * np.pi)).as_matrix().T
     radii = obj.view_radius * (1.0 + rng.uniform(-_RADIUS_JITTER, _RADIUS_JITTER, size=n))

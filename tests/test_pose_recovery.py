@@ -9,7 +9,7 @@ from scipy.spatial.transform import Rotation
 from actnerf_lite import geometry as geo
 from actnerf_lite.cameras import Intrinsics
 from actnerf_lite.experiments import recovery_cameras, render_captures
-from actnerf_lite.pose_recovery import PoseLoss, mean_field, pose_from_x, prepare_captures, reacquire, x_from_pose
+from actnerf_lite.pose_recovery import PoseLoss, pose_from_x, prepare_captures, reacquire, x_from_pose
 from actnerf_lite.views import GroundTruthRenderer
 
 
@@ -51,7 +51,7 @@ def test_combined_is_never_worse_than_any_single_optimiser(recovery):
 def test_true_pose_scores_better_than_nominal_and_adam_runs(problem):
     run, intr, T_nom, T_true, caps = problem
     images, wintr = prepare_captures(caps, intr, 64, max_pixels=256)
-    f = PoseLoss(mean_field(run.ensemble), images, wintr, T_nom)
+    f = PoseLoss(run.ensemble.mean_field(), images, wintr, T_nom)
     assert f.pose_loss(T_true) < f.pose_loss(T_nom)
     rec = reacquire(run.ensemble, caps, intr, T_nom, optimisers=("adam",), adam_steps=5, multi=False)
     assert len(rec.runs) == 1 and rec.runs[0].n_evals == 5 and not rec.multi

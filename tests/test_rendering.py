@@ -115,18 +115,6 @@ def test_trilinear_matches_grid_sample():
     assert torch.allclose(trilinear(f.table, pts, 8), ref, atol=1e-5)
 
 
-def test_tv_gradient_matches_autograd():
-    f = VoxelEnsembleField(2, 6, 1.0, seed=3)
-    f.table.grad = None
-    f.add_tv_grad(0.3, 0.7)
-    mine = f.table.grad.clone()
-    G = f.grid()
-    w = torch.tensor([0.3, 0.3] + [0.7] * 6)
-    tv = sum(((torch.diff(G, dim=k) ** 2) * w).sum() for k in range(3))
-    (ref,) = torch.autograd.grad(tv, f.table)
-    assert torch.allclose(mine, ref, atol=1e-4)
-
-
 def test_members_start_distinct_and_reproducible():
     a = VoxelEnsembleField(5, 16, H, seed=0)
     b = VoxelEnsembleField(5, 16, H, seed=0)

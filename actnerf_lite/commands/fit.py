@@ -9,7 +9,7 @@ from pathlib import Path
 
 import numpy as np
 
-from actnerf_lite.config import fast_or
+from actnerf_lite.configs import FitConfig
 
 HELP = "Fit a NeRF ensemble on upper-hemisphere views of an object; report PSNR, F-score and uncertainty."
 
@@ -22,11 +22,14 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--object", default="cheezit", help="a benchmark object name or a path to a textured .obj")
     p.add_argument("--size", type=float, default=None, help="rescale so the largest extent is this many metres")
     p.add_argument("--views", type=int, default=None, help="training views (default 30, fast 12)")
-    p.add_argument("--train-views", default="hemisphere", choices=["top", "hemisphere", "sphere"],
+    p.add_argument("--view-set", default="hemisphere", choices=["top", "hemisphere", "sphere"],
                    help="where the training cameras are")
-    p.add_argument("--res", type=int, default=None, help="image size in pixels (default 64, fast 32)")
+    p.add_argument("--image-size", type=int, default=None, help="pixels per side of the images (default 64, fast 32)")
     p.add_argument("--members", type=int, default=5, help="ensemble size M")
-    p.add_argument("--seconds", type=float, default=None, help="training wall-clock budget (default 45, fast 8)")
+    p.add_argument("--steps", type=int, default=None,
+                   help=f"training steps (default {FitConfig().steps}, FitConfig.steps)")
+    p.add_argument("--seconds", type=float, default=None,
+                   help="also stop training after this many wall-clock seconds (benchmarks; not reproducible)")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--out", default=None,
                    help="folder for the model, metrics and pictures (default runs/fit_<object>_s<seed>)")
@@ -39,12 +42,14 @@ def run(args: argparse.Namespace) -> dict:
 
     if args.members < 1:
         raise ValueError("--members must be at least 1")
+    if args.steps is not None and args.steps < 1:
+        raise ValueError("--steps must be at least 1")
     if args.seconds is not None and not args.seconds > 0:
         raise ValueError("--seconds must be positive")
-    seconds = args.seconds if args.seconds is not None else fast_or(45.0, 8.0)
+    steps = args.steps if args.steps is not None else FitConfig().steps
     t0 = time.perf_counter()
-    fit = fit_object(args.object, kind=args.train_views, n_views=args.views, res=args.res,
-                     members=args.members, seconds=seconds, seed=args.seed, size=args.size,
+    fit = fit_object(args.object, view_set=args.view_set, n_views=args.views, image_size=args.image_size,
+                     members=args.members, steps=steps, seconds=args.seconds, seed=args.seed, size=args.size,
                      progress=not args.json)
     t_fit = fit.report.seconds
     t1 = time.perf_counter()
@@ -58,7 +63,7 @@ def run(args: argparse.Namespace) -> dict:
     result = {
         "object": fit.obj.name,
         "views": len(fit.dataset),
-        "res": fit.intr.width,
+        "image_size": fit.intr.width,
         "members": args.members,
         "steps": fit.report.steps,
         **quality,
