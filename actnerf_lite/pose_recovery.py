@@ -33,7 +33,7 @@ Cost: renders are cheap by construction: captures are block-averaged to at most
 ``work_image_size`` px (default 64), only a fixed seeded subset of each capture's crop is rendered
 (``max_pixels``, default 256, for the searches; ``polish_pixels``, default 1024, for the referee and
 the polish), with 32 samples per ray, by a one-member mean-field copy of the ensemble
-(:func:`mean_field`).
+(:meth:`NerfEnsemble.mean_field`).
 """
 from __future__ import annotations
 
@@ -273,27 +273,6 @@ class PoseLoss:
         return self._discrepancy(rgb)
 
 
-def mean_field(ensemble):
-    """A one-member ensemble whose grid holds the members' mean density and mean colour.
-
-    Rendering it costs one member instead of M; where the members agree (a well-fitted model,
-    which is when pose recovery runs) its image is the ensemble-mean image.
-    """
-    from actnerf_lite.ensemble import NerfEnsemble
-
-    f = ensemble.field
-    M = f.members
-    out = NerfEnsemble(f.half_size, 1, f.resolution, ensemble.seed, device=ensemble.device)
-    with torch.no_grad():
-        table = f.table.detach()
-        sigma = torch.nn.functional.softplus(table[:, :M]).mean(1).clamp_min(1e-6)
-        colour = torch.sigmoid(table[:, M:].view(-1, M, 3)).mean(1).clamp(1e-4, 1 - 1e-4)
-        out.field.table[:, 0] = sigma + torch.log(-torch.expm1(-sigma))  # inverse softplus
-        out.field.table[:, 1:] = torch.logit(colour)
-        out.field.occupancy.copy_(f.occupancy)
-    return out
-
-
 # ------------------------------------------------------------------------------------ optimisers
 def _run_scipy(name: str, f: PoseLoss, x0: np.ndarray, max_evals: int) -> np.ndarray:
     """One scipy run; returns the best x it evaluated."""
@@ -391,7 +370,7 @@ def pose_loss(ensemble, captures: Sequence[Any], intr: Intrinsics, T_world_obj: 
     T = geo.check_finite_pose(T_world_obj, "T_world_obj")
     used = list(captures) if cfg.multi else [captures[0]]
     images, wintr = prepare_captures(used, intr, cfg.work_image_size, max_pixels=cfg.polish_pixels, seed=cfg.seed + 1)
-    renderer = mean_field(ensemble) if cfg.model == "mean-field" else ensemble
+    renderer = ensemble.mean_field() if cfg.model == "mean-field" else ensemble
     with torch_threads(cfg.threads):
         return PoseLoss(renderer, images, wintr, T, cfg.loss, cfg.n_samples).pose_loss(T) / len(images)
 
@@ -422,7 +401,7 @@ def reacquire(ensemble, captures: Sequence[Any], intr: Intrinsics, T_world_obj_n
     used = list(captures) if cfg.multi else [captures[0]]
     images, wintr = prepare_captures(used, intr, cfg.work_image_size, max_pixels=cfg.max_pixels, seed=cfg.seed)
     ref_images, _ = prepare_captures(used, intr, cfg.work_image_size, max_pixels=cfg.polish_pixels, seed=cfg.seed + 1)
-    renderer = mean_field(ensemble) if cfg.model == "mean-field" else ensemble
+    renderer = ensemble.mean_field() if cfg.model == "mean-field" else ensemble
     starts = start_vectors(cfg.n_starts, np.random.default_rng(cfg.seed))
     t_all = time.perf_counter()
     jobs = [(name, k) for name in cfg.optimisers for k in (range(len(starts)) if name != "adam" else [0])]
