@@ -52,7 +52,7 @@ MASKS: tuple[str, ...] = ("classical", "sim")
 DISTURB_TOL_M = 0.001
 DISTURB_TOL_DEG = 0.5
 #: A recovery is trusted when its image loss is at most this multiple of the loss of the same
-#: renderer on pre-flip training views at their known poses.
+#: views of the object at its known pose before the flip.
 RECOVERY_TRUST_RATIO = 3.0
 #: How many poses (the chosen one, then alternatives) a capture tries before giving up.
 MAX_POSE_TRIES = 8
@@ -395,9 +395,17 @@ class ActiveLearningLoop:
     def _flip(self, grasp) -> dict:
         """Execute the flip of ``grasp``; re-acquire the object's pose; set the belief. The model
         as it was before the flip is kept as ``before_flip.pt`` (for before/after pictures)."""
+        from actnerf_lite.configs import RecoveryConfig
+        from actnerf_lite.pose_recovery import pose_loss
+
         T_before = self.wc.believed_object_pose
         if self.flips_done == 0:
             self.folder.save_model(self.learner.state_dict(), "before_flip.pt")
+        # the reference: the same recovery views of the object where the robot knows it is (the
+        # loss a correct recovery can reach with this model; training views would flatter it)
+        config = RecoveryConfig.loop()
+        before = self._recovery_captures(T_before, 20.0, "reference")
+        reference = pose_loss(self.learner, before, self.intr, T_before, config) if before else float("nan")
         res = self.wc.flip(grasp)
         self._record_frame("flip")
         info: dict[str, Any] = {"ok": bool(res.ok), "reason": res.reason, "arm": res.arm,
@@ -407,25 +415,22 @@ class ActiveLearningLoop:
         self.flips_done += 1
         self._truth_ref = self.truth.object_pose()  # the flip moved it on purpose; moves must not
         nominals = [res.T_world_obj_intended] if res.ok else [res.T_world_obj_intended, T_before]
-        recovery = self._recover(nominals)
+        recovery = self._recover(nominals, reference, config)
         self.wc.set_believed_object_pose(recovery["T_world_obj"])
         rot, pos = self.truth.object_pose_error(recovery.pop("T_world_obj"))
         info.update(recovery, true_rot_err_deg=rot, true_pos_err_m=pos)
         return info
 
-    def _recover(self, nominals: list[np.ndarray]) -> dict:
+    def _recover(self, nominals: list[np.ndarray], reference: float, config) -> dict:
         """Recovery captures around the intended pose, iNeRF re-acquisition from each nominal (the
         lowest loss wins); trusted when its loss per image is at most RECOVERY_TRUST_RATIO times
-        the same loss on pre-flip training views at their known poses, else one retry from other
+        ``reference`` (the loss at the known pose before the flip), else one retry from other
         cameras, starting from the best pose so far."""
-        from actnerf_lite.configs import RecoveryConfig
         from actnerf_lite.pose_recovery import reacquire
 
-        config = RecoveryConfig.loop()
-        reference = self._reference_loss(config)
         best, attempts = None, 0
-        for azimuth0 in (20.0, 65.0):
-            captures = self._recovery_captures(nominals[0], azimuth0)
+        for azimuth0, tag in ((20.0, "recovery"), (65.0, "retry")):
+            captures = self._recovery_captures(nominals[0], azimuth0, tag)
             attempts += 1
             if not captures:
                 continue
@@ -443,7 +448,9 @@ class ActiveLearningLoop:
                 "recovery_trusted": bool(best.loss_per_image <= RECOVERY_TRUST_RATIO * reference),
                 "recovery_attempts": attempts, "recovery_seconds": float(best.seconds)}
 
-    def _recovery_captures(self, T_nominal: np.ndarray, azimuth0_deg: float) -> list:
+    def _recovery_captures(self, T_nominal: np.ndarray, azimuth0_deg: float, tag: str) -> list:
+        """Captures (rgb, mask, T_world_cam) from ``recovery_views`` cameras around a pose (not
+        added to the training views; saved as ``captures/it<k>_<tag><j>.png``)."""
         from actnerf_lite.experiments import recovery_cameras
 
         out = []
@@ -455,19 +462,9 @@ class ActiveLearningLoop:
             cap = self.wc.capture()
             mask = self._mask(cap)
             out.append((cap.rgb, mask, cap.T_world_cam))
-            self._save_capture(cap, mask, self.iteration + 1, f"recovery{len(out)}", None)
+            self._save_capture(cap, mask, self.iteration + 1, f"{tag}{len(out)}", None)
             self._record_frame("capture")
         return out
-
-    def _reference_loss(self, config) -> float:
-        """The recovery loss per image of the model on its own latest training views at their
-        known poses: what a correct recovery can reach."""
-        from actnerf_lite.pose_recovery import pose_loss
-
-        views = self.dataset.views[-self.cfg.recovery_views:]
-        T_wo = self.wc.believed_object_pose
-        caps = [(v.rgb, v.mask, T_wo @ v.T_obj_cam) for v in views]
-        return pose_loss(self.learner, caps, self.intr, T_wo, config)
 
     # ------------------------------------------------------------------ learning and metrics
     def _train(self, steps: int) -> None:

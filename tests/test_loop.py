@@ -165,7 +165,9 @@ def test_the_underside_is_learned_after_a_flip(tmp_path, monkeypatch):
         return grasp, pose, {"flip_possible": True, "score": float("nan"), "threshold": float("nan")}
 
     monkeypatch.setattr(ActiveLearningLoop, "_grasp_check", always_the_default_grasp)
-    cfg = tiny(policy="random", flip=True, iterations=3, eval_every=1, steps_per_iteration=15)
+    # the Cheez-It box at 48 px: big enough in the image for a 5 degree turn to show
+    cfg = tiny(object="cheezit", policy="random", flip=True, iterations=3, eval_every=1, image_size=48,
+               initial_steps=100, steps_per_iteration=20)
     run(cfg, tmp_path / "u")
     records = RunFolder(tmp_path / "u").records()
     flip = records[1]["flip"]  # random flips at the first offer
