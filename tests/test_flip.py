@@ -10,6 +10,7 @@ import pytest
 from scipy.spatial.transform import Rotation
 
 from actnerf_lite import geometry as geo
+from actnerf_lite.sim.arms import MAX_OPENING_M
 from actnerf_lite.sim.flip import FlipPlanner, Grasp, default_grasp, intended_flip_pose
 from actnerf_lite.sim.scene import Layout
 from actnerf_lite.sim.truth import Truth
@@ -97,7 +98,7 @@ def test_executed_flips_end_at_the_intended_pose(name, closing, yaw):
 
 def test_default_grasp_is_lateral_and_fits_the_gripper(wc):
     g = default_grasp(wc.obj)
-    assert abs(g.closing_axis_obj[2]) < 1e-9 and g.width_m < 0.08
+    assert abs(g.closing_axis_obj[2]) < 1e-9 and g.width_m < MAX_OPENING_M
     assert g.width_m == pytest.approx(min(wc.obj.extents[:2]))
 
 

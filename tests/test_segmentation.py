@@ -10,9 +10,9 @@ import pytest
 from actnerf_lite import geometry as geo
 from actnerf_lite.cameras import Intrinsics
 from actnerf_lite.segmentation import camera_points, fit_table_plane, mask_from_ids, mask_iou, segment
+from actnerf_lite.sim import workcell
 
-workcell = pytest.importorskip("actnerf_lite.sim.workcell", reason="the workcell (issue 3) is not importable yet")
-
+TABLE_Z = workcell.Layout().table_top_z
 #: Camera offsets from the object's centre: high, medium, low, from both arms' sides.
 OFFSETS = [(-0.22, 0.05, 0.22), (0.25, -0.10, 0.20), (-0.28, -0.12, 0.06), (0.24, 0.15, 0.10)]
 
@@ -41,7 +41,7 @@ def captures(name: str, n_random: int = 4):
 def test_classical_segmenter_matches_sim_masks(name):
     caps = captures(name)
     assert len(caps) >= 5, "the test poses should be reachable"
-    ious = [mask_iou(segment(c.rgb, c.depth, c.intr, c.T_world_cam, table_height=0.40), mask_from_ids(c))
+    ious = [mask_iou(segment(c.rgb, c.depth, c.intr, c.T_world_cam, table_height=TABLE_Z), mask_from_ids(c))
             for c in caps]
     print(f"{name}: IoU per view {np.round(ious, 3).tolist()}")
     assert min(ious) >= 0.9, ious

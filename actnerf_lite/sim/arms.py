@@ -256,44 +256,42 @@ class CollisionChecker:
         """
         if max(object_margin, env_margin) > self.detect_m + 1e-12:
             raise ValueError(f"margins above the detection margin {self.detect_m} m cannot be checked")
-        d = self.data
-        d.qpos[:] = qpos
-        mujoco.mj_kinematics(self.model, d)
-        mujoco.mj_collision(self.model, d)
-        if d.ncon == 0:
+        g, dist = self._contacts(qpos)
+        if len(g) == 0:
             return np.inf, ""
-        g = d.contact.geom
         owner = self.arm_of_geom[g]
         mine = owner == arm
         other = np.where(mine[:, 0], g[:, 1], g[:, 0])
         need = np.where(self.is_object[other], object_margin, env_margin)
         need = np.where(mine.all(axis=1), -self.tol, need)
-        slack = d.contact.dist - need
         ignore = ~mine.any(axis=1)
         if allow is not None:
             ignore |= np.isin(g, allow).all(axis=1)
-        slack[ignore] = np.inf
-        i = int(np.argmin(slack))
-        if not np.isfinite(slack[i]):
-            return np.inf, ""
-        return float(slack[i]), f"{geom_name(self.model, int(g[i, 0]))} / {geom_name(self.model, int(g[i, 1]))}"
+        return self._smallest(g, np.where(ignore, np.inf, dist - need))
 
     def nearest(self, qpos: np.ndarray, a: np.ndarray, b: np.ndarray) -> tuple[float, str]:
         """(distance, pair) of the closest pair between geom masks ``a`` and ``b`` (ngeom,) at
         ``qpos``, among pairs within the detection margin; (inf, "") when none is."""
+        g, dist = self._contacts(qpos)
+        hit = (a[g[:, 0]] & b[g[:, 1]]) | (a[g[:, 1]] & b[g[:, 0]])
+        return self._smallest(g, np.where(hit, dist, np.inf))
+
+    def _contacts(self, qpos: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Geom pairs (n, 2) within the detection margin at ``qpos`` and their distances (n,)."""
         d = self.data
         d.qpos[:] = qpos
         mujoco.mj_kinematics(self.model, d)
         mujoco.mj_collision(self.model, d)
         if d.ncon == 0:
+            return np.zeros((0, 2), int), np.zeros(0)
+        return d.contact.geom.copy(), d.contact.dist.copy()
+
+    def _smallest(self, g: np.ndarray, values: np.ndarray) -> tuple[float, str]:
+        """(smallest value, its pair's names), or (inf, "") when there is none (or all are inf)."""
+        if len(values) == 0 or not np.isfinite(values.min()):
             return np.inf, ""
-        g = d.contact.geom
-        hit = (a[g[:, 0]] & b[g[:, 1]]) | (a[g[:, 1]] & b[g[:, 0]])
-        if not hit.any():
-            return np.inf, ""
-        dist = np.where(hit, d.contact.dist, np.inf)
-        i = int(np.argmin(dist))
-        return float(dist[i]), f"{geom_name(self.model, int(g[i, 0]))} / {geom_name(self.model, int(g[i, 1]))}"
+        i = int(np.argmin(values))
+        return float(values[i]), f"{geom_name(self.model, int(g[i, 0]))} / {geom_name(self.model, int(g[i, 1]))}"
 
 
 def geom_name(model: mujoco.MjModel, g: int) -> str:

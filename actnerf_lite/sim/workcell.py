@@ -680,7 +680,7 @@ class Workcell:
 
     def reach_map(self) -> tuple[ReachGrid, dict[str, np.ndarray]]:
         """The reachability map (grid, {arm: bool (R, E, A)}), from the cache or computed once
-        per layout and object size (~25 s; ~4 s with the coarser grid of ``ACTNERF_FAST=1``)."""
+        per layout and object size (~50 s on 2 busy cores; ~5 s with the coarser grid of ``ACTNERF_FAST=1``)."""
         if self._reach is None:
             center = object_rest_position(self.obj, self.layout)
             dr, de, da = fast_or((0.05, 10.0, 15.0), (0.1, 20.0, 30.0))  # fast mode: coarser, more IK
