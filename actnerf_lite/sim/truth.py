@@ -1,7 +1,7 @@
 """Ground truth of the simulation, for evaluation and tests only.
 
-The learner must never use this module: it sees only what a real robot would know (believed
-camera poses, :attr:`Workcell.believed_object_pose`, images). Keeping every true quantity behind
+The learner must never use this module: it sees only what a real robot would know (camera poses
+from its joints, :attr:`Workcell.believed_object_pose`, images). Keeping every true quantity behind
 :class:`Truth` makes that rule easy to check: ``grep -r "sim.truth"`` lists every reader.
 """
 from __future__ import annotations
@@ -9,7 +9,6 @@ from __future__ import annotations
 import numpy as np
 
 from actnerf_lite import geometry as geo
-from actnerf_lite.sim.arms import site_pose
 
 
 class Truth:
@@ -40,10 +39,6 @@ class Truth:
         with ``pose_noise=True`` its perturbation), or None."""
         T = self._wc._last_true_cam.get(arm)
         return None if T is None else T.copy()
-
-    def achieved_camera_pose(self, arm: str) -> np.ndarray:
-        """Camera pose the arm has physically reached now (forward kinematics of the true joints)."""
-        return site_pose(self._wc.data, self._wc.arms[arm].site)
 
     def object_geom_ids(self) -> np.ndarray:
         """Geom ids of the object (for checking segmentation)."""
