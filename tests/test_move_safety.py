@@ -8,7 +8,7 @@ import pytest
 from actnerf_lite import geometry as geo
 from actnerf_lite.config import fast_or
 from actnerf_lite.objects import OBJECT_NAMES
-from actnerf_lite.sim.arms import PARK
+from actnerf_lite.sim.arms import PARK, sweep_radii
 from actnerf_lite.sim.trials import move_trials
 from actnerf_lite.sim.truth import Truth
 from actnerf_lite.sim.workcell import Workcell
@@ -99,4 +99,42 @@ def test_the_guard_stops_an_arm_before_it_touches_the_object():
     assert mr.ok, mr.reason
     mm, deg = shift(T0, truth.object_pose())
     assert mm < MAX_SHIFT_MM and deg < MAX_TURN_DEG
+    wc.close()
+
+
+def test_sweep_radii_bound_how_far_any_part_of_the_arm_moves():
+    """The path check's spacing rests on this bound: along a straight joint-space step dq, no point
+    of the arm moves more than sum_i |dq_i| R_i (checked on geom centres and the fingertip site
+    by forward kinematics in a separate MjData)."""
+    import mujoco
+
+    wc = Workcell("rubiks", seed=0, image_size=16)
+    h = wc.arms["left"]
+    R = sweep_radii(wc.model, h)
+    lo, hi = wc.model.jnt_range[h.joints].T
+    rng = np.random.default_rng(0)
+    d = mujoco.MjData(wc.model)
+    geoms = h.geoms[wc.model.geom_contype[h.geoms] > 0]
+
+    def points(q):
+        d.qpos[h.qpos] = q
+        mujoco.mj_kinematics(wc.model, d)
+        return np.vstack([d.geom_xpos[geoms], d.site_xpos[[h.site, h.ee_site]]])
+
+    ratios = []
+    for _ in range(40):
+        q = rng.uniform(lo, hi)
+        dq = rng.normal(0.0, 0.15, 7)
+        q1 = np.clip(q + dq, lo, hi)
+        p0 = points(q)
+        travel = np.zeros(len(p0))
+        prev = p0
+        for u in np.linspace(0.0, 1.0, 21)[1:]:  # path length, finely sampled
+            cur = points(q + (q1 - q) * u)
+            travel += np.linalg.norm(cur - prev, axis=1)
+            prev = cur
+        bound = float(np.abs(q1 - q) @ R)
+        assert travel.max() <= bound + 1e-9
+        ratios.append(travel.max() / bound)
+    assert max(ratios) > 0.3  # the bound is not so loose that the checks would crawl
     wc.close()
