@@ -299,7 +299,36 @@ def geom_name(model: mujoco.MjModel, g: int) -> str:
     return model.geom(g).name or model.body(model.geom_bodyid[g]).name
 
 
-# --------------------------------------------------------------------------- trajectories
+# --------------------------------------------------------------------------- paths and trajectories
+@dataclass
+class Clearance:
+    """Outcome of a clearance check of a configuration or a joint path: ``slack_m`` is the
+    smallest distance beyond the required margins (negative: too close)."""
+
+    ok: bool
+    reason: str
+    slack_m: float = float("inf")
+
+
+@dataclass
+class JointPath:
+    """A checked joint path of one arm: ``waypoints`` (K, 7) after its start (K = 0: it stays)."""
+
+    ok: bool
+    reason: str
+    arm: str
+    waypoints: np.ndarray
+
+
+@dataclass
+class Execution:
+    """Outcome of running a joint trajectory in physics (not ok: the guard stopped it)."""
+
+    ok: bool
+    reason: str
+    seconds_sim: float = 0.0
+
+
 def min_jerk(q0: np.ndarray, q1: np.ndarray, s: np.ndarray) -> np.ndarray:
     """Min-jerk interpolation between ``q0`` and ``q1`` at phases ``s`` in [0, 1], shape (len(s), n)."""
     s = np.clip(np.asarray(s, float), 0.0, 1.0)[:, None]

@@ -31,7 +31,7 @@ import numpy as np
 from scipy.spatial.transform import Rotation
 
 from actnerf_lite import geometry as geo
-from actnerf_lite.sim.arms import FINGER_OPEN, MAX_OPENING_M, PARK, PEAK_SPEED, POS_TOL_M, ROT_TOL_DEG
+from actnerf_lite.sim.arms import FINGER_OPEN, MAX_OPENING_M, PARK, PEAK_SPEED, POS_TOL_M, ROT_TOL_DEG, JointPath
 from actnerf_lite.sim.scene import DEFAULT_LAYOUT, GRASP_SITE_Z, Layout
 from actnerf_lite.sim.truth import Truth
 
@@ -194,7 +194,7 @@ class FlipPlan:
     T_world_obj_intended: np.ndarray | None = None
     residual: float = float("inf")
     approach: np.ndarray | None = None
-    park: object | None = None  # the workcell's JointPath
+    park: JointPath | None = None
 
 
 def _hand_rotation(closing: np.ndarray, approach: np.ndarray) -> np.ndarray:

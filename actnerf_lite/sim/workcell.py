@@ -42,8 +42,11 @@ from actnerf_lite.sim.arms import (
     ROT_TOL_DEG,
     ArmHandles,
     ArmIK,
+    Clearance,
     CollisionChecker,
+    Execution,
     IKResult,
+    JointPath,
     min_jerk_duration,
     min_jerk_path,
     seed_postures,
@@ -133,35 +136,6 @@ class MoveResult:
     ik: IKResult | None = None
     seconds_sim: float = 0.0
     seconds_wall: float = 0.0
-
-
-@dataclass
-class Clearance:
-    """Outcome of a clearance check of a configuration or a joint path: ``slack_m`` is the
-    smallest distance beyond the required margins (negative: too close)."""
-
-    ok: bool
-    reason: str
-    slack_m: float = float("inf")
-
-
-@dataclass
-class JointPath:
-    """A checked joint path of one arm: ``waypoints`` (K, 7) after its start (K = 0: it stays)."""
-
-    ok: bool
-    reason: str
-    arm: str
-    waypoints: np.ndarray
-
-
-@dataclass
-class Execution:
-    """Outcome of running a joint trajectory in physics (not ok: the guard stopped it)."""
-
-    ok: bool
-    reason: str
-    seconds_sim: float = 0.0
 
 
 class _TouchWatch:
