@@ -193,7 +193,9 @@ def object_rest_position(obj, layout: Layout = DEFAULT_LAYOUT) -> np.ndarray:
 
 def free_joint_qpos(T: np.ndarray) -> np.ndarray:
     """The 7 qpos values (position, wxyz quaternion) of a free joint at pose ``T``."""
-    return np.concatenate([T[:3, 3], geo.quat_wxyz_from_matrix(T[:3, :3])])
+    quat = np.empty(4)
+    mujoco.mju_mat2Quat(quat, np.ascontiguousarray(T[:3, :3], dtype=float).ravel())
+    return np.concatenate([T[:3, 3], quat])
 
 
 def in_subtree(model: mujoco.MjModel, body: int, root: int) -> bool:
