@@ -56,6 +56,8 @@ DISTURB_TOL_DEG = 0.5
 RECOVERY_TRUST_RATIO = 3.0
 #: How many poses (the chosen one, then alternatives) a capture tries before giving up.
 MAX_POSE_TRIES = 8
+#: The replay records the workcell's joint positions every this many simulated seconds.
+REPLAY_DT = 0.2
 
 
 class Learner(Protocol):
@@ -192,6 +194,8 @@ class ActiveLearningLoop:
         with GroundTruthRenderer(self.obj, Intrinsics(cfg.image_size, cfg.image_size, self.intr.fovy_deg)) as r:
             self.validation = r.render(validation_poses(self.obj, cfg.n_validation))
         self._truth_ref = self.truth.object_pose()
+        self.wc.on_step = self._on_step
+        self._next_frame_time = 0.0
         self.seconds = {p: 0.0 for p in PHASES}
         self._it_seconds = {p: 0.0 for p in PHASES}
 
@@ -415,6 +419,7 @@ class ActiveLearningLoop:
         self.flips_done += 1
         self._truth_ref = self.truth.object_pose()  # the flip moved it on purpose; moves must not
         nominals = [res.T_world_obj_intended] if res.ok else [res.T_world_obj_intended, T_before]
+        self.wc.set_believed_object_pose(nominals[0])  # the recovery moves plan around it
         recovery = self._recover(nominals, reference, config)
         self.wc.set_believed_object_pose(recovery["T_world_obj"])
         rot, pos = self.truth.object_pose_error(recovery.pop("T_world_obj"))
@@ -525,8 +530,16 @@ class ActiveLearningLoop:
         return rec
 
     def _record_frame(self, label: str) -> None:
+        """Mark the end of a robot action in the replay."""
         self.replay_frames.append(self.wc.data.qpos.copy())
         self.replay_labels.append(f"{self.iteration + 1}:{label}")
+
+    def _on_step(self, data) -> None:
+        """The workcell's per-step hook: a replay frame every REPLAY_DT simulated seconds."""
+        if data.time >= self._next_frame_time:
+            self.replay_frames.append(data.qpos.copy())
+            self.replay_labels.append(f"{self.iteration + 1}:")
+            self._next_frame_time = data.time + REPLAY_DT
 
     def _save_capture(self, cap, mask: np.ndarray, iteration: int, tag: str, T_obj_cam: np.ndarray | None) -> None:
         """Write a capture's PNG and mask; training views (``T_obj_cam`` given) are listed in
@@ -562,7 +575,8 @@ class ActiveLearningLoop:
         state = {"iteration": self.iteration, "cost": self.cost, "flips_done": self.flips_done,
                  "stop_reason": self.stop_reason, "rng": self.rng.bit_generator.state,
                  "truth_ref": self._truth_ref, "records": self.records, "seconds": self.seconds,
-                 "replay_labels": self.replay_labels, "workcell": wc_state}
+                 "replay_labels": self.replay_labels, "next_frame_time": self._next_frame_time,
+                 "workcell": wc_state}
         self.folder.save_checkpoint(f"iteration_{self.iteration:03d}", self.learner.state_dict(), arrays, state)
 
     def _restore(self) -> bool:
@@ -588,6 +602,7 @@ class ActiveLearningLoop:
         self.seconds = {p: float(state["seconds"].get(p, 0.0)) for p in PHASES}
         self.replay_frames = list(arrays["replay_qpos"])
         self.replay_labels = list(state["replay_labels"])
+        self._next_frame_time = float(state["next_frame_time"])
         write_jsonl(self.folder.iterations_path, self.records)  # drop a line of the lost iteration
         self._trim_captures()
         return True

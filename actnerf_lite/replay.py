@@ -44,7 +44,10 @@ def save_curves(records: Sequence[dict], path: str | Path, title: str = "", budg
     ax[1].set_xlabel("iteration")
     ax[1].set_ylabel("cumulative cost Γ (eq. 8, α3 per flip)")
     ax[1].set_title("action cost")
+    from matplotlib.ticker import MaxNLocator
+
     for a in ax:
+        a.xaxis.set_major_locator(MaxNLocator(integer=True))
         for n, k in enumerate(flip_iterations(records)):
             a.axvline(k, c="grey", ls="--", lw=1, label="flip" if a is ax[0] and n == 0 else None)
         a.grid(alpha=0.3)
@@ -59,8 +62,9 @@ def save_curves(records: Sequence[dict], path: str | Path, title: str = "", budg
     return path
 
 
-def save_replay(loop, path: str | Path, mesh=None, fps: float = 4.0) -> Path:
-    """Write ``replay.html`` for a finished (or running) :class:`~actnerf_lite.loop.ActiveLearningLoop`."""
+def save_replay(loop, path: str | Path, mesh=None, fps: float = 10.0) -> Path:
+    """Write ``replay.html`` for a finished (or running) :class:`~actnerf_lite.loop.ActiveLearningLoop`:
+    its recorded frames (one per ``loop.REPLAY_DT`` simulated seconds) played at ``fps``."""
     import meshcat.animation
     import mujoco
 
@@ -72,9 +76,9 @@ def save_replay(loop, path: str | Path, mesh=None, fps: float = 4.0) -> Path:
     data.qpos[:] = frames[0] if frames else wc.data.qpos
     mujoco.mj_kinematics(wc.model, data)
     cams, iters = _training_cameras(loop)
-    with SceneViewer(wc.model, data) as viewer:
+    with SceneViewer(wc.model, data, camera=np.array([0.75, -0.85, 0.95])) as viewer:
         if len(cams):
-            viewer.show_frustums(cams, wc.intr, colors=iters.astype(float))
+            viewer.show_frustums(cams, wc.intr, colors=iters.astype(float), scale=0.06)
         if mesh is not None and len(getattr(mesh, "faces", [])):
             viewer.show_mesh(mesh, wc.believed_object_pose, color=(0.2, 0.6, 1.0))
         if len(frames) > 1:

@@ -208,6 +208,8 @@ class Workcell:
         self.object_name = getattr(obj, "name", object_name)
         self.seed = seed
         self.pose_noise = bool(pose_noise)
+        #: called with ``data`` after every physics step (e.g. to record an episode for a replay)
+        self.on_step: Callable[[mujoco.MjData], None] | None = None
         self.rng = np.random.default_rng(seed)
         self.spec = compose_spec(obj, layout, timestep=timestep)
         self.model = self.spec.compile()
@@ -343,6 +345,8 @@ class Workcell:
         """Advance the physics with the current servo targets."""
         for _ in range(int(round(seconds / self.model.opt.timestep))):
             mujoco.mj_step(self.model, self.data)
+            if self.on_step is not None:
+                self.on_step(self.data)
 
     def _apply_ctrl(self) -> None:
         for a, h in self.arms.items():
@@ -589,6 +593,8 @@ class Workcell:
                     self._fingers[a] = f0[a] + (f - f0[a]) * min(1.0, s[i])
                 self._apply_ctrl()
             mujoco.mj_step(self.model, self.data)
+            if self.on_step is not None:
+                self.on_step(self.data)
             touch = watch.check() if watch is not None else ""
             if touch:
                 self._hold(list(targets) + list(fingers))
