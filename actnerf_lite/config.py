@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import os
 import random
+from contextlib import contextmanager
 
 
 def _flag(name: str) -> bool:
@@ -50,6 +51,20 @@ def seed_everything(seed: int):
     np.random.seed(seed % (2**32))
     torch.manual_seed(seed)
     return np.random.default_rng(seed)
+
+
+@contextmanager
+def torch_threads(n: int | None):
+    """Temporarily set torch's intra-op thread count (None: leave it as it is)."""
+    import torch
+
+    old = torch.get_num_threads()
+    if n:
+        torch.set_num_threads(n)
+    try:
+        yield
+    finally:
+        torch.set_num_threads(old)
 
 
 #: The values of MUJOCO_GL that MuJoCo accepts.

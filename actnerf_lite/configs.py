@@ -181,3 +181,4 @@ class LoopConfig:
     min_shell_radius: float = 0.25  # metres; the paper's 0.35 m framed 800 px images
     recovery_views: int = 4
     pose_noise: bool = False  # robustness studies: images from a pose 7 mm / 3 deg off the stored one
+    threads: int | None = None  # torch threads (None: torch's choice; sweeps use 1, see actnerf_lite.sweeps)

@@ -103,9 +103,14 @@ def check_config(cfg: LoopConfig) -> LoopConfig:
 
 
 def default_run_dir(cfg: LoopConfig, root: str | Path = "runs") -> Path:
-    """``runs/<object>_<policy>[_flip]_s<seed>``."""
+    """``runs/<object>_<policy>[_flip]_s<seed>``, with ``_<measure>`` after the policy for a
+    measure other than RGB variance and ``_b<budget>`` at the end for a budgeted run."""
     name = Path(cfg.object).stem if Path(cfg.object).suffix else cfg.object
-    return Path(root) / run_name(name, cfg.policy, cfg.flip, cfg.seed)
+    policy = cfg.policy if cfg.measure == "rgb" else f"{cfg.policy}_{cfg.measure}"
+    folder = run_name(name, policy, cfg.flip, cfg.seed)
+    if cfg.budget is not None:
+        folder += f"_b{cfg.budget:g}"
+    return Path(root) / folder
 
 
 def perturb_pose(T: np.ndarray, rng: np.random.Generator, sigma_pos_m: float, sigma_rot_deg: float) -> np.ndarray:
@@ -207,13 +212,16 @@ class ActiveLearningLoop:
     def run(self) -> dict:
         """Run (or continue) to the end; write metrics.json, curves.png and replay.html; return
         the final metrics (a finished run's saved ones)."""
+        from actnerf_lite.config import torch_threads
+
         if self.folder.finished:
             return json.loads(self.folder.metrics_path.read_text())
-        if self.iteration < 0:
-            self.start()
-        while not self.done:
-            self.step()
-        return self.finish()
+        with torch_threads(self.cfg.threads):
+            if self.iteration < 0:
+                self.start()
+            while not self.done:
+                self.step()
+            return self.finish()
 
     def start(self) -> dict:
         """Iteration 0: the initial captures and the first fit."""

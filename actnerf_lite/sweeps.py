@@ -1,0 +1,98 @@
+"""Many active-learning runs: every (object, policy, flip, measure, budget, seed) is one run folder.
+
+:func:`run_many` runs the runs that are not finished yet: interrupted ones resume from their
+checkpoint, finished ones are read back, so a sweep can be stopped and started again at any time
+and a partial sweep gives partial tables. By default the runs go one after another in this
+process; ``use_ray=True`` sends them to Ray (an existing distributed engine): ``ray.init(address)``
+joins a running cluster, or starts a local one with one worker per core when no address is
+given. A user with a cluster spreads a table over it without changing code.
+
+Every run of a sweep uses one torch thread (``LoopConfig.threads = 1``): floating-point sums
+depend on how many threads share them, so that is what makes a run give the same numbers in
+this process and on a Ray worker.
+"""
+from __future__ import annotations
+
+import os
+import sys
+from dataclasses import asdict, replace
+from pathlib import Path
+from typing import Callable, Sequence
+
+from actnerf_lite.configs import LoopConfig
+from actnerf_lite.loop import default_run_dir, describe, ensure_run
+from actnerf_lite.runfolder import RunFolder
+
+#: Environment the Ray workers need (the package sets these defaults, but a worker may import
+#: torch or MuJoCo before it).
+_WORKER_ENV = ("OMP_WAIT_POLICY", "MUJOCO_GL", "ACTNERF_FAST", "ACTNERF_DEVICE", "TQDM_DISABLE")
+
+
+def sweep_config(cfg: LoopConfig) -> LoopConfig:
+    """The configuration a sweep runs: one torch thread per run (see the module docstring)."""
+    return replace(cfg, threads=1)
+
+
+def run_dirs(configs: Sequence[LoopConfig], root: str | Path) -> list[Path]:
+    """The run folder of each configuration under ``root``."""
+    return [default_run_dir(cfg, root) for cfg in configs]
+
+
+def _run_one(config: dict, out: str) -> dict:
+    """Run (or finish, or read) one run: what a Ray worker executes."""
+    return ensure_run(LoopConfig(**config), out)
+
+
+def run_many(configs: Sequence[LoopConfig], root: str | Path, use_ray: bool = False, address: str | None = None,
+             progress: bool = True, log: Callable[[str], None] | None = None) -> list[dict]:
+    """Run every configuration into ``root`` (skipping finished runs, resuming interrupted ones)
+    and return their final metrics, in order. Serial in this process by default; on Ray with
+    ``use_ray`` (``address``: a running cluster, None: a local one)."""
+    configs = [sweep_config(c) for c in configs]
+    dirs = run_dirs(configs, root)
+    if len(set(dirs)) != len(dirs):
+        raise ValueError("two configurations of the sweep map to the same run folder")
+    say = log or (lambda msg: print(msg, file=sys.stderr, flush=True))
+    todo = [i for i, d in enumerate(dirs) if not RunFolder(d).finished]
+    say(f"sweep: {len(configs)} runs under {root}, {len(configs) - len(todo)} finished, {len(todo)} to run"
+        + (" on Ray" if use_ray and todo else ""))
+    if todo and use_ray:
+        _run_on_ray([configs[i] for i in todo], [dirs[i] for i in todo], address, say)
+    else:
+        for n, i in enumerate(todo, 1):
+            say(f"[{n}/{len(todo)}] {dirs[i].name}")
+            total = configs[i].iterations
+            report = (lambda rec: say("  " + describe(rec, total))) if progress else None
+            ensure_run(configs[i], dirs[i], on_iteration=report)
+    return [ensure_run(c, d) for c, d in zip(configs, dirs)]  # all finished now: read back
+
+
+def _run_on_ray(configs: list[LoopConfig], dirs: list[Path], address: str | None, say) -> None:
+    try:
+        import ray
+    except ImportError as exc:
+        raise ValueError("--ray needs Ray: pip install -r environment.txt (it pins ray)") from exc
+    env = {k: os.environ[k] for k in _WORKER_ENV if k in os.environ}
+    env.setdefault("OMP_WAIT_POLICY", "PASSIVE")
+    env.setdefault("MUJOCO_GL", "egl")
+    started = not ray.is_initialized()
+    if started:
+        if address:
+            ray.init(address=address, runtime_env={"env_vars": env}, log_to_driver=False)
+        else:
+            ray.init(num_cpus=os.cpu_count() or 1, include_dashboard=False, log_to_driver=False,
+                     object_store_memory=200 * 1024**2, runtime_env={"env_vars": env})
+    try:
+        remote = ray.remote(num_cpus=1)(_run_one)
+        pending = {remote.remote(asdict(c), str(d.resolve())): d for c, d in zip(configs, dirs)}
+        done = 0
+        while pending:
+            ready, _ = ray.wait(list(pending), num_returns=1)
+            for ref in ready:
+                d = pending.pop(ref)
+                ray.get(ref)  # raises the run's error, if any
+                done += 1
+                say(f"[{done}/{len(configs)}] {d.name} finished")
+    finally:
+        if started:
+            ray.shutdown()
