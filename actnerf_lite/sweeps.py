@@ -62,7 +62,7 @@ def run_many(configs: Sequence[LoopConfig], root: str | Path, use_ray: bool = Fa
         for n, i in enumerate(todo, 1):
             say(f"[{n}/{len(todo)}] {dirs[i].name}")
             total = configs[i].iterations
-            report = (lambda rec: say("  " + describe(rec, total))) if progress else None
+            report = (lambda rec, total=total: say("  " + describe(rec, total))) if progress else None
             ensure_run(configs[i], dirs[i], on_iteration=report)
     return [ensure_run(c, d) for c, d in zip(configs, dirs)]  # all finished now: read back
 
