@@ -1,0 +1,233 @@
+"""Tables I and II and the cost-budget rows of the paper (V-B, V-C) from sweeps of active-learning runs.
+
+Every cell is a set of run folders (object x policy x flip x seed, :mod:`actnerf_lite.sweeps`);
+a table is built from whatever runs have finished, with the number of runs per cell, so a partial
+sweep gives a partial table. Each row is ``mean ± std`` over seeds of the final PSNR (total,
+exposed, unexposed) and F-score x 10 (as the paper prints it), beside the paper's numbers, with a
+column saying whether the paper's ordering holds: ours ahead of that row on the total PSNR and
+F-score.
+
+* ``table1``: ours, random, furthest (and every other registered policy) with and without
+  grasping (the Flip action), 20 iterations;
+* ``budget``: the same policies within a cost budget: 2 without flip, 3 with (paper V-C);
+* ``table2``: ours with each uncertainty measure (RGB variance, entropy, epistemic, total), without
+  grasping, 20 iterations and budget 2.
+"""
+from __future__ import annotations
+
+import json
+from dataclasses import replace
+from pathlib import Path
+from typing import Sequence
+
+import numpy as np
+
+from actnerf_lite.configs import LoopConfig
+from actnerf_lite.paper_numbers import BUDGETS, PAPER_TABLE1, PAPER_TABLE2, SECTIONS
+from actnerf_lite.runfolder import RunFolder
+
+METRICS: tuple[str, ...] = ("psnr", "psnr_exposed", "psnr_unexposed", "fscore10")
+#: Iterations of a budgeted run at most (the budget stops it first).
+BUDGET_MAX_ITERATIONS = 40
+MEASURE_ROWS: tuple[str, ...] = ("rgb", "entropy", "epistemic", "total")
+_PAPER_MEASURE = {"rgb": "ours", "entropy": "entropy", "epistemic": "epistemic", "total": "total"}
+
+
+# ---------------------------------------------------------------------------------- the runs
+def section_configs(section: str, objects: Sequence[str], rows: Sequence[str], seeds: Sequence[int],
+                    base: LoopConfig, by: str = "policy") -> list[LoopConfig]:
+    """The runs of one section: every object x row (a policy, or a measure of ours with
+    ``by="measure"``) x seed."""
+    flip = section.endswith("_flip")
+    budget = BUDGETS.get(section)
+    out = []
+    for obj in objects:
+        for row in rows:
+            for seed in seeds:
+                cfg = replace(base, object=obj, flip=flip, seed=seed)
+                cfg = replace(cfg, policy=row) if by == "policy" else replace(cfg, policy="ours", measure=row)
+                if budget is not None:
+                    cfg = replace(cfg, budget=budget, iterations=max(base.iterations, BUDGET_MAX_ITERATIONS))
+                out.append(cfg)
+    return out
+
+
+# ---------------------------------------------------------------------------------- aggregation
+def _metrics(cfg: LoopConfig, root: Path) -> dict | None:
+    from actnerf_lite.loop import default_run_dir
+
+    folder = RunFolder(default_run_dir(cfg, root))
+    if not folder.finished:
+        return None
+    m = json.loads(folder.metrics_path.read_text())
+    m["fscore10"] = 10.0 * m["fscore"]
+    return m
+
+
+def aggregate(configs: Sequence[LoopConfig], root: str | Path, row_of) -> dict[tuple[str, str], list[dict]]:
+    """Finished runs grouped by (row, object); ``row_of(cfg)`` names a run's row."""
+    root = Path(root)
+    cells: dict[tuple[str, str], list[dict]] = {}
+    for cfg in configs:
+        m = _metrics(cfg, root)
+        key = (row_of(cfg), cfg.object)
+        cells.setdefault(key, [])
+        if m is not None:
+            m["_seed"] = cfg.seed
+            cells[key].append(m)
+    return cells
+
+
+def _mean_sd(values: Sequence[float]) -> tuple[float, float, int]:
+    v = np.asarray([x for x in values if np.isfinite(x)], float)
+    if len(v) == 0:
+        return float("nan"), float("nan"), 0
+    return float(v.mean()), float(v.std(ddof=0)), len(v)
+
+
+def summarise(cells: dict[tuple[str, str], list[dict]], rows: Sequence[str], objects: Sequence[str]) -> dict:
+    """{row: {object or "total": {metric: (mean, sd, n)}}}; the total averages each seed's runs
+    over the objects it has, then takes mean and sd over seeds."""
+    out: dict[str, dict[str, dict[str, tuple[float, float, int]]]] = {}
+    for row in rows:
+        out[row] = {}
+        per_seed: dict[int, dict[str, list[float]]] = {}
+        for obj in objects:
+            runs = cells.get((row, obj), [])
+            out[row][obj] = {k: _mean_sd([m[k] for m in runs]) for k in METRICS}
+            for m in runs:
+                s = per_seed.setdefault(m["_seed"], {k: [] for k in METRICS})
+                for k in METRICS:
+                    s[k].append(m[k])
+        out[row]["total"] = {k: _mean_sd([np.mean(s[k]) for s in per_seed.values()]) for k in METRICS}
+        out[row]["total"]["runs"] = sum(len(cells.get((row, o), [])) for o in objects)
+    return out
+
+
+def _fmt(cell: tuple[float, float, int]) -> str:
+    mean, sd, n = cell
+    return "—" if n == 0 else f"{mean:.1f} ± {sd:.1f}"
+
+
+def _paper(paper: dict | None, obj: str, k: int) -> str:
+    if paper is None or obj not in paper:
+        return ""
+    return f" ({paper[obj][k]:.1f})"
+
+
+def section_rows(summary: dict, section: str, rows: Sequence[str], objects: Sequence[str], paper_table: dict,
+                 paper_key=lambda row: row, ours_row: str = "ours") -> list[dict]:
+    """One section as table rows: per object and total, ``PSNR / F*`` (paper's in brackets), the
+    exposed / unexposed PSNR, n, and whether ours is ahead of the row (the paper's ordering)."""
+    out = []
+    ours = summary.get(ours_row, {}).get("total", {})
+    for row in rows:
+        s = summary[row]
+        paper = paper_table.get(section, {}).get(paper_key(row))
+        r = {"section": SECTIONS[section], "row": row, "runs": s["total"]["runs"]}
+        for obj in list(objects) + ["total"]:
+            r[f"{obj} PSNR"] = _fmt(s[obj]["psnr"]) + _paper(paper, obj, 0)
+            r[f"{obj} F*"] = _fmt(s[obj]["fscore10"]) + _paper(paper, obj, 2)
+        tot = s["total"]
+        r["total PSNR exposed / unexposed"] = f"{_fmt(tot['psnr_exposed'])} / {_fmt(tot['psnr_unexposed'])}"
+        if row == ours_row:
+            r["ours ahead (PSNR, F*)"] = "—"
+        elif s["total"]["psnr"][2] and ours.get("psnr", (0, 0, 0))[2]:
+            ahead = [ours[k][0] > s["total"][k][0] for k in ("psnr", "fscore10")]
+            r["ours ahead (PSNR, F*)"] = ", ".join("yes" if a else "no" for a in ahead)
+        else:
+            r["ours ahead (PSNR, F*)"] = "n/a"
+        out.append(r)
+    return out
+
+
+def write_markdown(sections: list[tuple[str, list[dict]]], path: Path, title: str, note: str) -> Path:
+    """Sections of rows as Markdown tables under their headings."""
+    lines = [f"# {title}", "", note, ""]
+    for heading, rows in sections:
+        if not rows:
+            continue
+        keys = list(rows[0])[1:]
+        lines += [f"## {heading}", "", "| " + " | ".join(keys) + " |", "|" + "---|" * len(keys)]
+        lines += ["| " + " | ".join(str(r[k]) for k in keys) + " |" for r in rows]
+        lines.append("")
+    path.write_text("\n".join(lines))
+    return path
+
+
+def write_csv(summaries: dict[str, dict], path: Path) -> Path:
+    """Long-form CSV: section, row, object, metric, mean, sd, n."""
+    import csv
+
+    with path.open("w", newline="") as fh:
+        w = csv.writer(fh)
+        w.writerow(["section", "row", "object", "metric", "mean", "sd", "n"])
+        for section, summary in summaries.items():
+            for row, per_obj in summary.items():
+                for obj, cells in per_obj.items():
+                    for metric, value in cells.items():
+                        if metric == "runs":
+                            continue
+                        w.writerow([section, row, obj, metric, *value])
+    return path
+
+
+# ---------------------------------------------------------------------------------- tables
+def _defaults(objects, seeds, rows, default_rows):
+    from actnerf_lite.config import fast_or
+    from actnerf_lite.objects import OBJECT_NAMES
+
+    objects = tuple(objects) if objects else fast_or(OBJECT_NAMES, ("rubiks",))
+    seeds = tuple(seeds) if seeds is not None else tuple(range(fast_or(3, 1)))
+    return objects, seeds, tuple(rows) if rows else tuple(default_rows)
+
+
+def reproduce(name: str, sections: Sequence[str], objects=None, rows=None, seeds=None, out_dir="results",
+              base: LoopConfig | None = None, use_ray: bool = False, address: str | None = None,
+              run: bool = True, by: str = "policy") -> dict:
+    """Run (unless ``run=False``) and tabulate one of the loop tables; writes ``<name>.md`` and
+    ``<name>.csv`` into ``out_dir`` and returns a summary."""
+    from actnerf_lite.loop import POLICIES
+    from actnerf_lite.sweeps import run_many
+
+    default_rows = POLICIES if by == "policy" else MEASURE_ROWS
+    objects, seeds, rows = _defaults(objects, seeds, rows, default_rows)
+    base = base or LoopConfig()
+    out = Path(out_dir)
+    root = out / "runs"
+    per_section = {s: section_configs(s, objects, rows, seeds, base, by) for s in sections}
+    if run:
+        run_many([c for cfgs in per_section.values() for c in cfgs], root, use_ray=use_ray, address=address)
+    paper = PAPER_TABLE1 if by == "policy" else PAPER_TABLE2
+    key = (lambda r: r) if by == "policy" else (lambda r: _PAPER_MEASURE[r])
+    row_of = (lambda c: c.policy) if by == "policy" else (lambda c: c.measure)
+    ours = "ours" if by == "policy" else "rgb"
+    summaries, blocks = {}, []
+    for s, cfgs in per_section.items():
+        summary = summarise(aggregate(cfgs, root, row_of), rows, objects)
+        summaries[s] = summary
+        blocks.append((SECTIONS[s], section_rows(summary, s, rows, objects, paper, key, ours)))
+    out.mkdir(parents=True, exist_ok=True)
+    n_done = sum(summaries[s][r]["total"]["runs"] for s in sections for r in rows)
+    n_all = sum(len(c) for c in per_section.values())
+    note = (f"{n_done} of {n_all} runs finished ({len(seeds)} seed(s), {base.iterations} iterations, "
+            f"{base.image_size} px, {base.members} members; cells: mean ± sd over seeds, the paper's value in "
+            "brackets; F* = F-score x 10, tau 2.5 mm). Runs: `" + str(root) + "`.")
+    md = write_markdown(blocks, out / f"{name}.md", name, note)
+    csv = write_csv(summaries, out / f"{name}.csv")
+    return {"markdown": str(md), "csv": str(csv), "runs_finished": n_done, "runs": n_all, "summary": summaries}
+
+
+def table1(**kw) -> dict:
+    """Table I: every policy with and without grasping, 20 iterations (see the module docstring)."""
+    return reproduce("table1", ("iterations_noflip", "iterations_flip"), **kw)
+
+
+def budget(**kw) -> dict:
+    """The cost-budget rows of Table I: budget 2 without flip, 3 with."""
+    return reproduce("budget", ("budget_noflip", "budget_flip"), **kw)
+
+
+def table2(**kw) -> dict:
+    """Table II: ours with each uncertainty measure, without grasping (20 iterations, budget 2)."""
+    return reproduce("table2", ("iterations_noflip", "budget_noflip"), by="measure", **kw)
