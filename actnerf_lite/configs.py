@@ -81,6 +81,10 @@ class PlannerConfig:
     border_margin: float = 0.04  # share of the image width kept free around the object
     refine: str = "pattern"  # one of REFINEMENTS
     refine_iters: int = field(default_factory=lambda: fast_or(6, 2))  # pattern-search iterations
+    # from iteration refine_keep_after on, only the refine_keep best candidates go on refining
+    # (3 after 2: 40 % faster decisions, the same chosen loss on 6 of 6 seeds; bench_planner.py)
+    refine_keep: int = 3
+    refine_keep_after: int = 2
     grad_steps: int = 60  # gradient refinement (the authors' Adam): at most this many steps,
     grad_patience: int = 12  # stop after this many without improvement
     grad_lr: float = 3e-3
@@ -100,7 +104,10 @@ class GraspConfig:
     n_heights: int = 9  # candidate heights within +-0.2 x the object's height
     patch_rays: int = 7  # rays per side of a finger patch
     max_checks: int = 8  # feasibility checks (flip plans) before giving up
-    threads: int | None = None  # torch threads while rendering (None: torch's own choice)
+    # torch threads while rendering (None: torch's own choice). One thread no longer pays since
+    # passive OpenMP waiting: 5.5 s vs 6.2 s per grasp check with 2, medians of 3 alternating in one
+    # run at load 7 (within the spread of a shared machine); 2 threads win on a quiet one.
+    threads: int | None = None
 
 
 @dataclass
@@ -114,15 +121,18 @@ class RecoveryConfig:
     multi: bool = True  # all captures (True) or the first one only
     max_evals: int = field(default_factory=lambda: fast_or(150, 60))  # loss evaluations per scipy run
     adam_steps: int = field(default_factory=lambda: fast_or(100, 30))  # the "adam" run (from nominal)
-    polish_steps: int = field(default_factory=lambda: fast_or(60, 20))  # Adam from the best run; 0: off
+    polish_steps: int = field(default_factory=lambda: fast_or(40, 20))  # Adam from the best run; 0: off
     adam_lr: float = 0.1  # Adam's step from the nominal pose, in search units (1 cm, 5 deg)
     polish_lr: float = 0.05  # ... and in the polish
     work_image_size: int = 64  # px, captures are block-averaged to at most this
     max_pixels: int = 256  # seeded subset of each capture's crop used by the searches (0: all)
-    polish_pixels: int = 1024  # ... by the referee loss that ranks the runs and by the polish (0: all)
+    polish_pixels: int = 512  # ... by the referee loss that ranks the runs and by the polish (0: all)
     n_samples: int = 32  # samples per ray
     model: str = "mean-field"  # "mean-field" (one member) or "ensemble" (mean of the members)
-    threads: int | None = None  # torch threads while optimising (None: torch's own choice)
+    # torch threads while optimising (None: torch's own choice). One thread no longer pays since
+    # passive OpenMP waiting: 21.8 s vs 22.9 s with 2 for the loop preset, medians of 3 alternating
+    # in one run at load 7-8 (the old 10x gap came from spinning OpenMP threads).
+    threads: int | None = None
     seed: int = 0  # perturbed starts and pixel subsets
     # Recovery.ok when the best loss per image is at most this (SSD per pixel and channel)
     max_loss: float = 0.02
@@ -132,7 +142,7 @@ class RecoveryConfig:
         """The active-learning loop's preset: Powell from the nominal pose and one perturbed start,
         then the Adam polish (see ``benchmarks/bench_pose_recovery.py`` for its measured success
         beside the full protocol)."""
-        return cls(optimisers=("powell",), n_starts=1, max_evals=fast_or(100, 40))
+        return cls(optimisers=("powell",), n_starts=1, max_evals=fast_or(100, 40), polish_steps=fast_or(30, 20))
 
 
 @dataclass

@@ -29,7 +29,7 @@ from actnerf_lite.cameras import Intrinsics
 from actnerf_lite.config import fast_or
 from actnerf_lite.configs import Table3Config
 from actnerf_lite.objects import OBJECT_NAMES
-from actnerf_lite.pose_recovery import reacquire, torch_threads
+from actnerf_lite.pose_recovery import reacquire
 from actnerf_lite.progress import track
 
 TIGHT = (2.0, 0.005)  # degrees, metres
@@ -137,13 +137,13 @@ def table3(objects: tuple[str, ...] | None = None, config: Table3Config | None =
     hits = {(row, multi, b): 0 for row in TABLE_ROWS for multi in (False, True) for b in ("tight", "loose")}
     secs = {(row, multi): [] for row in TABLE_ROWS for multi in (False, True)}
     per_object: dict[str, dict] = {}
+    case_rows: list[dict] = []  # one per (case, single/multi): the combined result in detail
     total = 0
     for oi, name in enumerate(objects):
         k = OBJECT_NAMES.index(name)  # seeds follow the object, so split runs reproduce a full one
-        with torch_threads(1):
-            run = fit_object(name, kind="sphere", n_views=fast_or(24, 16), res=fast_or(64, 32),
-                             members=fast_or(5, 3), seconds=fit_seconds, seed=seed + k, n_validation=1,
-                             progress=False)
+        run = fit_object(name, kind="sphere", n_views=fast_or(24, 16), res=fast_or(64, 32),
+                         members=fast_or(5, 3), seconds=fit_seconds, seed=seed + k, n_validation=1,
+                         progress=False)
         run.renderer.close()
         renderer = GroundTruthRenderer(run.obj, CAPTURE_INTR)
         cases = post_flip_cases(run.obj, cfg.n_cases, seed + 1000 * k)
@@ -160,6 +160,13 @@ def table3(objects: tuple[str, ...] | None = None, config: Table3Config | None =
                     hits[(row, multi, "loose")] += within(T, case.T_true, LOOSE)
                     if row == "combined" and multi:
                         ok_obj += within(T, case.T_true, TIGHT)
+                rot, trans = geo.pose_error(rec.T_world_obj, case.T_true)
+                case_rows.append({"object": name, "case": ci, "images": "multi" if multi else "single",
+                                  "start_rot_deg": case.error[0], "start_trans_mm": 1000 * case.error[1],
+                                  "rot_deg": rot, "trans_mm": 1000 * trans,
+                                  "tight": within(rec.T_world_obj, case.T_true, TIGHT),
+                                  "loose": within(rec.T_world_obj, case.T_true, LOOSE),
+                                  "loss_per_image": rec.loss_per_image, "ok": rec.ok, "seconds": rec.seconds})
         total += len(cases)
         per_object[name] = {"cases": len(cases), "combined_multi_tight_pct": 100.0 * ok_obj / len(cases),
                             "fit_steps": run.report.steps}
@@ -173,12 +180,13 @@ def table3(objects: tuple[str, ...] | None = None, config: Table3Config | None =
         if len(done) < len(objects):
             note += f" PARTIAL: {len(done)} of {len(objects)} objects done."
         paths = write_table(rows, Path(out_dir), "table3", note)
+        write_table(case_rows, Path(out_dir), "table3_cases", "Table III, every case: the combined result.")
     seconds = time.perf_counter() - t_start
     comb = next(r for r in rows if r["optimiser"] == "Combined" and r["images"] == "multi")
     return {"table": "table3", "objects": ",".join(objects), "cases": total,
             "combined_multi_tight_pct": comb["tight_pct"], "combined_multi_loose_pct": comb["loose_pct"],
             "seconds": seconds, "markdown": str(paths[0]), "csv": str(paths[1]), "rows": rows,
-            "per_object": per_object}
+            "per_object": per_object, "cases_csv": str(Path(out_dir) / "table3_cases.csv")}
 
 
 def _table3_rows(hits: dict, secs: dict, total: int) -> list[dict]:

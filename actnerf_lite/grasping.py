@@ -55,6 +55,8 @@ PATCH_HALF_M = 0.02
 #: The Panda opens 8 cm; the flip planner refuses grasps within 5 mm of that.
 MAX_WIDTH_M = 0.08 - 0.005
 MIN_WIDTH_M = 0.01  # narrower contacts mean the patches did not find two faces
+#: The point cloud seen from cameras at z = 0 serves a reference height this close to 0.
+SAME_HEIGHT_M = 0.005
 #: Pad centre at least this far above the table (the flip planner's limit) and this deep in the face.
 MIN_GRASP_HEIGHT_M = 0.05
 PAD_DEPTH_M = 0.025
@@ -266,12 +268,18 @@ def measure_patches(ensemble, candidates: list[GraspCandidate], patch_half: floa
         cand.score = float(grasp_score(cand.theta, cand.u_d))
 
 
+def _height_ok(cand: GraspCandidate, height: float) -> bool:
+    """The height rule: within 0.1 x the object's height of the reference height."""
+    return abs(cand.height_offset) <= HEIGHT_TOL_FRAC * height + 1e-9
+
+
 def prune(candidates: list[GraspCandidate],
           height: float) -> tuple[list[GraspCandidate], list[tuple[GraspCandidate, str]]]:
-    """Split measured candidates into kept and pruned-with-reason (first failing rule)."""
+    """Split candidates into kept and pruned-with-reason (first failing rule; only the candidates
+    that pass the height rule need to be measured)."""
     kept, pruned = [], []
     for cand in candidates:
-        if abs(cand.height_offset) > HEIGHT_TOL_FRAC * height + 1e-9:
+        if not _height_ok(cand, height):
             reason = (f"height: {cand.height_offset * 100:+.1f} cm from the reference height "
                       f"(limit {HEIGHT_TOL_FRAC * height * 100:.1f} cm)")
         elif not cand.opacity >= MIN_OPACITY:
@@ -358,14 +366,18 @@ def best_grasp(ensemble, config: GraspConfig | None = None, obj_height: float | 
             raise ValueError(f"GraspConfig.{name} must be >= 1, got {getattr(cfg, name)}")
     intr = Intrinsics(cfg.image_size, cfg.image_size, 45.0)
     with torch_threads(cfg.threads):
+        cloud = None
         if obj_height is None:
-            mid, height = model_point_cloud(ensemble, 0.0, intr, cfg.n_views).height_estimate()
+            cloud = model_point_cloud(ensemble, 0.0, intr, cfg.n_views)
+            mid, height = cloud.height_estimate()
         else:
             mid, height = 0.0, float(obj_height)
         z_ref = reference_height(mid, height)
-        cloud = model_point_cloud(ensemble, z_ref, intr, cfg.n_views)
+        if cloud is None or abs(z_ref) > SAME_HEIGHT_M:  # cameras at mid-height see the sides best
+            cloud = model_point_cloud(ensemble, z_ref, intr, cfg.n_views)
         cands = generate_candidates(cloud, z_ref, height, cfg.n_angles, cfg.n_heights)
-        measure_patches(ensemble, cands, n_side=cfg.patch_rays)
+        # the height rule needs no render: measure only the candidates it keeps
+        measure_patches(ensemble, [c for c in cands if _height_ok(c, height)], n_side=cfg.patch_rays)
     kept, pruned = prune(cands, height)
     counts: dict[str, int] = {}
     for _, why in pruned:

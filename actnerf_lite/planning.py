@@ -400,7 +400,8 @@ def _lookat_poses(p: np.ndarray, centre: np.ndarray) -> np.ndarray:
 
 
 def refine_pattern(objective: BranchObjective, T_world: np.ndarray, start_losses: np.ndarray,
-                   points_obj: np.ndarray, r_bounds: tuple[float, float], iters: int,
+                   points_obj: np.ndarray, r_bounds: tuple[float, float], iters: int, keep: int | None = None,
+                   keep_after: int = 0,
                    steps: tuple[float, ...] = (np.radians(8.0), np.radians(8.0), 0.03, 0.01, 0.01),
                    ) -> tuple[np.ndarray, np.ndarray, list[list[float]]]:
     """Compass search from each start pose (B, 4, 4) on (azimuth, elevation, distance of the eye,
@@ -409,7 +410,9 @@ def refine_pattern(objective: BranchObjective, T_world: np.ndarray, start_losses
     Each iteration takes the 10 neighbours (+-step along each parameter) of every start, scores
     those that are reachable, in the shell ``r_bounds`` and keep the object off the image border
     in one batch; a start moves to its best neighbour if that lowers its loss, else halves its
-    steps. Returns the poses (B, 4, 4), their losses (B,) and per start the best loss after each
+    steps. From iteration ``keep_after`` on, only the ``keep`` starts with the lowest losses so far
+    go on (None: all): only the best can win, and the others' later steps rarely change the pick.
+    Returns the poses (B, 4, 4), their losses (B,) and per start the best loss after each
     iteration (the trace, beginning with ``start_losses``).
     """
     centre = objective.centre
@@ -420,8 +423,11 @@ def refine_pattern(objective: BranchObjective, T_world: np.ndarray, start_losses
     traces = [[float(x)] for x in best_L]
     step = np.tile(np.asarray(steps, float), (B, 1))
     eye = np.eye(5)
-    for _ in range(iters):
-        cand = p[:, None, :] + np.concatenate([eye, -eye])[None] * step[:, None, :]  # (B, 10, 5)
+    for it in range(iters):
+        active = np.arange(B)
+        if keep is not None and it >= keep_after:
+            active = np.argsort(best_L, kind="stable")[:keep]
+        cand = p[active, None, :] + np.concatenate([eye, -eye])[None] * step[active, None, :]  # (A, 10, 5)
         cand[..., 1] = np.clip(cand[..., 1], -np.radians(89.0), np.radians(89.0))
         cand[..., 2] = np.clip(cand[..., 2], *r_bounds)
         poses = _lookat_poses(cand.reshape(-1, 5), centre)
@@ -429,13 +435,14 @@ def refine_pattern(objective: BranchObjective, T_world: np.ndarray, start_losses
         L = np.full(len(poses), np.inf)
         if ok.any():  # render only the neighbours that could be chosen
             L[ok] = objective(poses[ok])[0]
-        L = L.reshape(B, 10)
+        L = L.reshape(len(active), 10)
         j = L.argmin(1)
-        for b in range(B):
-            if L[b, j[b]] < best_L[b] - 1e-12:
-                p[b], best_T[b], best_L[b] = cand[b, j[b]], poses[b * 10 + j[b]], L[b, j[b]]
+        for a, b in enumerate(active):
+            if L[a, j[a]] < best_L[b] - 1e-12:
+                p[b], best_T[b], best_L[b] = cand[a, j[a]], poses[a * 10 + j[a]], L[a, j[a]]
             else:
                 step[b] *= 0.5
+        for b in range(B):
             traces[b].append(float(best_L[b]))
     return best_T, best_L, traces
 
@@ -520,7 +527,7 @@ def plan_branch(objective: BranchObjective, name: str, T_world: np.ndarray, coun
                                                      cfg.grad_patience, cfg.grad_lr)
     elif cfg.refine == "pattern":
         refined, refined_L, traces = refine_pattern(objective, starts, L[diverse], points_obj, r_bounds,
-                                                    cfg.refine_iters)
+                                                    cfg.refine_iters, cfg.refine_keep, cfg.refine_keep_after)
     else:
         refined, refined_L, traces = starts, L[diverse], [[float(x)] for x in L[diverse]]
     # a refinement that did not help keeps its start
@@ -589,7 +596,7 @@ def check_config(cfg: PlannerConfig) -> PlannerConfig:
         raise ValueError(f"unknown refinement {cfg.refine!r}: use {', '.join(map(repr, REFINEMENTS))}")
     if cfg.refine == "gradient" and cfg.measure != "rgb":
         raise ValueError("gradient refinement differentiates the RGB variance only: use refine='pattern'")
-    for name in ("n_candidates", "k", "score_image_size", "score_samples", "norm_poses"):
+    for name in ("n_candidates", "k", "score_image_size", "score_samples", "norm_poses", "refine_keep"):
         if getattr(cfg, name) < 1:
             raise ValueError(f"PlannerConfig.{name} must be >= 1, got {getattr(cfg, name)}")
     if not (0 < cfg.shell[0] <= cfg.shell[1]):

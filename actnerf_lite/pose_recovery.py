@@ -25,13 +25,13 @@ result) takes the best of them and polishes it with Adam on that referee loss (`
 keeping the best pose seen, its start included): the cheap derivative-free searches find the
 basin, the gradient on more pixels finishes it, so combined is at least as good as its best member
 by the referee loss. (A 256-pixel subset alone leaves a bias of about 1.5 degrees on a 5.7 cm cube
-that 1024 pixels halve.) ``multi=False`` is the single-image variant: the first capture only. Settings:
+that 512 pixels halve.) ``multi=False`` is the single-image variant: the first capture only. Settings:
 :class:`actnerf_lite.configs.RecoveryConfig` (its :meth:`~actnerf_lite.configs.RecoveryConfig.loop`
 preset is the cheaper one of the active-learning loop).
 
 Cost: renders are cheap by construction: captures are block-averaged to at most
 ``work_image_size`` px (default 64), only a fixed seeded subset of each capture's crop is rendered
-(``max_pixels``, default 256, for the searches; ``polish_pixels``, default 1024, for the referee and
+(``max_pixels``, default 256, for the searches; ``polish_pixels``, default 512, for the referee and
 the polish), with 32 samples per ray, by a one-member mean-field copy of the ensemble
 (:func:`mean_field`).
 """

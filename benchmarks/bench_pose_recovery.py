@@ -1,12 +1,14 @@
-"""Benchmark of the flip grasp and pose re-acquisition (issue 5 targets).
+"""Benchmark of the flip grasp and pose re-acquisition.
 
-    python benchmarks/bench_pose_recovery.py [--cases 3] [--placements 10] [--objects cheezit rubiks spam]
+    python benchmarks/bench_pose_recovery.py [--cases 6] [--placements 10] [--objects cheezit rubiks spam]
                                              [--skip-grasp] [--skip-recovery] [--out bench_pose_recovery.json]
 
-1. **Re-acquisition time** (target <= 60 s): one recovery at default settings (4 captures at 64 px,
-   Nelder-Mead, COBYLA and Powell each from the nominal pose and 5 perturbed starts, plus Adam) on
-   a model fitted on views over the whole sphere, for ``--cases`` post-flip errors of the cheezit
-   box; prints seconds, evaluations, the combined error and whether it is tight.
+1. **Re-acquisition, full protocol vs the loop's preset** (targets: full <= 60 s, loop <= ~10 s):
+   ``RecoveryConfig()`` (4 captures at 64 px, Nelder-Mead, COBYLA and Powell each from the nominal
+   pose and 5 perturbed starts, then the Adam polish) and ``RecoveryConfig.loop()`` (Powell from
+   the nominal pose and one perturbed start, then the polish) on the same ``--cases`` post-flip
+   errors of the cheezit box (Table III's cases) and a model fitted on views over the whole sphere;
+   prints seconds, evaluations, the errors and the tight / loose success of each.
 2. **Grasp success** (target >= 8/10 per box-like object): for each object, a partial model
    (hemisphere views only, as before a flip), :func:`actnerf_lite.grasping.best_grasp`, then on
    each of ``--placements`` seeded placements (yaw +-15 deg, offset +-1 cm) the highest-scored
@@ -26,18 +28,20 @@ import time
 import numpy as np
 
 from actnerf_lite import geometry as geo
+from actnerf_lite.configs import GraspConfig, RecoveryConfig
 from actnerf_lite.ensemble import FitConfig
-from actnerf_lite.experiments import CAPTURE_INTR, TIGHT, post_flip_cases, render_captures, within
+from actnerf_lite.experiments import CAPTURE_INTR, LOOSE, TIGHT, post_flip_cases, render_captures, within
 from actnerf_lite.grasping import best_grasp, choose_feasible, workcell_check
-from actnerf_lite.pose_recovery import reacquire, torch_threads
+from actnerf_lite.pose_recovery import reacquire
 from actnerf_lite.training import fit_object
 from actnerf_lite.views import GroundTruthRenderer
 
+PRESETS = {"full": RecoveryConfig, "loop": RecoveryConfig.loop}
 
-def _fit(name: str, kind: str, steps: int, seed: int = 0):
-    with torch_threads(1):
-        run = fit_object(name, kind=kind, n_views=20, res=32, members=5, steps=steps, seed=seed, progress=False,
-                         n_validation=1, config=FitConfig(batch_rays=2048, n_samples=32, lr_decay_steps=400))
+
+def _fit(name: str, view_set: str, steps: int, seed: int = 0):
+    run = fit_object(name, kind=view_set, n_views=20, res=32, members=5, steps=steps, seed=seed, progress=False,
+                     n_validation=1, config=FitConfig(batch_rays=2048, n_samples=32, lr_decay_steps=400))
     run.renderer.close()
     return run
 
@@ -46,22 +50,32 @@ def bench_recovery(cases: int, steps: int) -> dict:
     run = _fit("cheezit", "sphere", steps)
     rows = []
     with GroundTruthRenderer(run.obj, CAPTURE_INTR) as renderer:
-        for case in post_flip_cases(run.obj, cases, seed=11):
+        for i, case in enumerate(post_flip_cases(run.obj, cases, seed=11)):
             caps = render_captures(renderer, case.T_true, case.T_world_cams)
-            rec = reacquire(run.ensemble, caps, CAPTURE_INTR, case.T_nominal,
-                            optimisers=("nelder-mead", "cobyla", "powell", "adam"))
-            scipy_runs = [r for r in rec.runs if r.optimiser != "adam"]
-            best = min(scipy_runs, key=lambda r: r.loss)
-            rot, trans = geo.pose_error(best.T_world_obj, case.T_true)
-            rows.append({"seconds": rec.seconds, "seconds_scipy": sum(r.seconds for r in scipy_runs),
-                         "n_runs": len(rec.runs), "n_evals": rec.n_evals, "start_error": case.error,
-                         "rot_err_deg": rot, "trans_err_m": trans,
-                         "tight": within(best.T_world_obj, case.T_true, TIGHT)})
-            print(f"recovery: {rec.seconds:5.1f} s, {rec.n_evals} evals, error {case.error[0]:.1f} deg / "
-                  f"{case.error[1] * 1000:.1f} mm -> {rot:.2f} deg / {trans * 1000:.1f} mm", flush=True)
-    secs = [r["seconds"] for r in rows]
-    return {"cases": rows, "seconds_mean": float(np.mean(secs)), "seconds_max": float(np.max(secs)),
-            "target_s": 60.0, "fit_steps": run.report.steps}
+            for preset, make in PRESETS.items():  # the two presets alternate, so they share the load
+                rec = reacquire(run.ensemble, caps, CAPTURE_INTR, case.T_nominal, make())
+                rot, trans = geo.pose_error(rec.T_world_obj, case.T_true)
+                rows.append({"case": i, "preset": preset, "seconds": rec.seconds, "n_runs": len(rec.runs),
+                             "n_evals": rec.n_evals, "start_error": case.error, "rot_err_deg": rot,
+                             "trans_err_m": trans, "loss_per_image": rec.loss_per_image, "ok": rec.ok,
+                             "tight": within(rec.T_world_obj, case.T_true, TIGHT),
+                             "loose": within(rec.T_world_obj, case.T_true, LOOSE), "load": os.getloadavg()[0]})
+                print(f"{preset:4s} recovery: {rec.seconds:5.1f} s, {rec.n_evals} evals, error {case.error[0]:.1f} deg"
+                      f" / {case.error[1] * 1000:.1f} mm -> {rot:.2f} deg / {trans * 1000:.1f} mm", flush=True)
+    out = {"cases": rows, "fit_steps": run.report.steps}
+    for preset in PRESETS:
+        mine = [r for r in rows if r["preset"] == preset]
+        out[preset] = {"seconds_mean": float(np.mean([r["seconds"] for r in mine])),
+                       "seconds_max": float(np.max([r["seconds"] for r in mine])),
+                       "tight": f"{sum(r['tight'] for r in mine)}/{len(mine)}",
+                       "loose": f"{sum(r['loose'] for r in mine)}/{len(mine)}"}
+    out["loop_over_full_seconds"] = out["loop"]["seconds_mean"] / out["full"]["seconds_mean"]
+    return out
+
+
+def _flip_ok(result) -> bool:
+    """A flip's outcome (``ok``; older workcells called it ``success``)."""
+    return bool(result.ok if hasattr(result, "ok") else result.success)
 
 
 def bench_grasp(objects: list[str], placements: int, steps: int, feasible: bool = True) -> dict:
@@ -70,7 +84,7 @@ def bench_grasp(objects: list[str], placements: int, steps: int, feasible: bool 
     out = {}
     for name in objects:
         run = _fit(name, "hemisphere", steps)
-        g = best_grasp(run.ensemble, None)
+        g = best_grasp(run.ensemble, GraspConfig())
         if g.best is None:
             out[name] = {"successes": 0, "placements": placements, "reason": "no grasp survived pruning"}
             continue
@@ -86,7 +100,7 @@ def bench_grasp(objects: list[str], placements: int, steps: int, feasible: bool 
                 results.append({"yaw_deg": yaw, "success": False, "reason": "no executable grasp"})
                 continue
             r = wc.flip(choice.best.to_sim_grasp())
-            results.append({"yaw_deg": yaw, "success": r.success, "reason": r.reason, "score": choice.best.score,
+            results.append({"yaw_deg": yaw, "success": _flip_ok(r), "reason": r.reason, "score": choice.best.score,
                             "closing_axis": choice.best.closing_axis.tolist(),
                             "rot_err_deg": r.rot_err_deg, "pos_err_m": r.pos_err_m})
         wc.close()
@@ -103,7 +117,7 @@ def bench_grasp(objects: list[str], placements: int, steps: int, feasible: bool 
 
 def main() -> None:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    p.add_argument("--cases", type=int, default=3)
+    p.add_argument("--cases", type=int, default=6)
     p.add_argument("--placements", type=int, default=10)
     p.add_argument("--objects", nargs="+", default=["cheezit", "rubiks", "spam"])
     p.add_argument("--steps", type=int, default=300, help="fit steps per model")
@@ -127,8 +141,11 @@ def main() -> None:
     print(json.dumps({k: v for k, v in report.items() if k.startswith(("load", "seconds"))}, default=float))
     if "recovery" in report:
         r = report["recovery"]
-        print(f"re-acquisition: {r['seconds_mean']:.1f} s mean, {r['seconds_max']:.1f} s max (target <= 60 s); "
-              f"tight {sum(c['tight'] for c in r['cases'])}/{len(r['cases'])}")
+        for preset, target in (("full", 60), ("loop", 10)):
+            x = r[preset]
+            print(f"re-acquisition {preset}: {x['seconds_mean']:.1f} s mean, {x['seconds_max']:.1f} s max "
+                  f"(target <= {target} s); tight {x['tight']}, loose {x['loose']}")
+        print(f"loop / full seconds: {r['loop_over_full_seconds']:.2f}")
     for name, g in report.get("grasp", {}).items():
         print(f"grasp flip {name}: {g['successes']}/{g['placements']} (target >= 8)")
 

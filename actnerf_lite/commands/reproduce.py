@@ -43,7 +43,7 @@ def run(args: argparse.Namespace) -> dict:
     config = config_cls(**{k: v for k, v in given.items() if v is not None})
     result = fn(objects=tuple(args.objects) if args.objects else None, config=config, out_dir=args.out)
     if not getattr(args, "json", False):
-        for key in ("rows", "per_object"):
+        for key in ("rows", "per_object", "cases_csv"):
             result.pop(key, None)
         with open(result["markdown"]) as fh:
             print(fh.read())
