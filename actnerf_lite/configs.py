@@ -134,8 +134,10 @@ class RecoveryConfig:
     # in one run at load 7-8 (the old 10x gap came from spinning OpenMP threads).
     threads: int | None = None
     seed: int = 0  # perturbed starts and pixel subsets
-    # Recovery.ok when the best loss per image is at most this (SSD per pixel and channel)
-    max_loss: float = 0.02
+    # Recovery.ok when the best loss per image is at most this (SSD per pixel and channel): a check
+    # against gross failures (the captures match no pose of the model), not of precision; recoveries
+    # within the tight bound measured 0.012-0.032 on small fast-mode models
+    max_loss: float = 0.05
 
     @classmethod
     def loop(cls) -> "RecoveryConfig":

@@ -108,7 +108,7 @@ def test_captures_that_match_no_pose_are_not_ok(problem):
     rec = reacquire(run.ensemble, wrong, intr, T_nom, RecoveryConfig(optimisers=("powell",), n_starts=0,
                                                                      max_evals=20, polish_steps=0))
     assert not rec.ok and "re-capture" in rec.reason
-    assert rec.loss_per_image > RecoveryConfig().max_loss
+    assert rec.loss_per_image > RecoveryConfig().max_loss, rec.loss_per_image
 
 
 def test_search_vector_round_trip():
