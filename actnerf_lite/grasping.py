@@ -46,20 +46,19 @@ from actnerf_lite import geometry as geo
 from actnerf_lite.cameras import Intrinsics, rays_from_poses
 from actnerf_lite.configs import GraspConfig
 from actnerf_lite.pose_recovery import torch_threads
+from actnerf_lite.sim.arms import MAX_OPENING_M
+from actnerf_lite.sim.flip import MIN_GRASP_HEIGHT_M, PAD_DEPTH_M, FlipPlanner, Grasp
 
 #: Pruning rules of the authors' code.
 HEIGHT_TOL_FRAC = 0.1
 MAX_THETA_RAD = 0.7
 MIN_OPACITY = 0.4
 PATCH_HALF_M = 0.02
-#: The Panda opens 8 cm; the flip planner refuses grasps within 5 mm of that.
-MAX_WIDTH_M = 0.08 - 0.005
+#: The Panda opens 8 cm (``MAX_OPENING_M``); keep 5 mm of it free.
+MAX_WIDTH_M = MAX_OPENING_M - 0.005
 MIN_WIDTH_M = 0.01  # narrower contacts mean the patches did not find two faces
 #: The point cloud seen from cameras at z = 0 serves a reference height this close to 0.
 SAME_HEIGHT_M = 0.005
-#: Pad centre at least this far above the table (the flip planner's limit) and this deep in the face.
-MIN_GRASP_HEIGHT_M = 0.05
-PAD_DEPTH_M = 0.025
 _U_D_FLOOR_M = 1e-4  # keeps G_s finite for a perfectly agreeing ensemble
 
 
@@ -98,8 +97,6 @@ class GraspCandidate:
 
     def to_sim_grasp(self):
         """The workcell's :class:`actnerf_lite.sim.flip.Grasp` (score carried along)."""
-        from actnerf_lite.sim.flip import Grasp
-
         return Grasp(self.center.copy(), self.closing_axis.copy(), float(self.width),
                      float(self.score) if np.isfinite(self.score) else 0.0)
 
@@ -122,15 +119,6 @@ class GraspResult:
     prune_counts: dict[str, int] = field(default_factory=dict)
     config: GraspConfig = field(default_factory=GraspConfig)
     plan: Any = None
-
-
-@dataclass
-class FeasibilityCheck:
-    """A feasibility verdict with the kit's result convention (the workcell's ``FlipPlan`` has the
-    same ``ok`` / ``reason``): ``reason`` is "ok" or why the grasp cannot be executed."""
-
-    ok: bool
-    reason: str
 
 
 def grasp_score(theta: np.ndarray | float, u_d: np.ndarray | float) -> np.ndarray:
@@ -307,19 +295,7 @@ def workcell_check(workcell) -> Callable[[Any], Any]:
     """A feasibility test for :func:`best_grasp` / :func:`choose_feasible`: plans (without
     executing) the flip of a ``flip.Grasp`` at the workcell's believed object pose and returns the
     plan (``ok`` / ``reason``; when ok, ``T_world_obj_intended`` is the post-flip pose)."""
-    from actnerf_lite.sim.flip import FlipPlanner
-
-    planner = FlipPlanner(workcell)
-
-    def check(grasp):
-        plan = planner.plan(grasp)
-        if isinstance(plan, str):  # a flip planner that answers failures with the reason alone
-            return FeasibilityCheck(False, plan)
-        if not hasattr(plan, "ok"):  # ... and success with the bare plan
-            plan.ok, plan.reason = True, "ok"
-        return plan
-
-    return check
+    return FlipPlanner(workcell).plan
 
 
 def choose_feasible(result: GraspResult, feasible: Callable[[Any], Any], max_checks: int | None = None) -> GraspResult:

@@ -30,7 +30,6 @@ function and the arms' camera poses), so it runs without MuJoCo.
 """
 from __future__ import annotations
 
-import inspect
 import time
 from dataclasses import dataclass, field
 from typing import Callable
@@ -127,7 +126,7 @@ class RobotState:
 
         return cls(T_world_obj=workcell.believed_object_pose,
                    arm_cameras={a: workcell.camera_pose(a) for a in ARM_NAMES},
-                   reachable=_workcell_reachable(workcell, max_ik),
+                   reachable=lambda P: np.asarray(workcell.reachable(P, max_ik=max_ik), bool),
                    arm_bases={a: workcell.layout.base_pose(a)[:3, 3] for a in ARM_NAMES},
                    verify=verify, flip_pose=flip_pose)
 
@@ -161,16 +160,6 @@ def _rigid(T: np.ndarray, what: str) -> np.ndarray:
     if not (np.allclose(R.T @ R, np.eye(3), atol=1e-6) and np.linalg.det(R) > 0):
         raise ValueError(f"{what} is not a rigid pose (its rotation block is not a rotation matrix)")
     return T.copy()
-
-
-def _workcell_reachable(workcell, max_ik: int) -> Callable[[np.ndarray], np.ndarray]:
-    """The workcell's bulk reachability query with an IK count budget (older workcells took an IK
-    time budget ``budget_s`` instead: 0 seconds there, the deterministic map only)."""
-    if "max_ik" in inspect.signature(workcell.reachable).parameters:
-        return lambda P: np.asarray(workcell.reachable(P, max_ik=max_ik), bool)
-    if max_ik:
-        raise ValueError("this workcell's reachable() has no IK count budget (max_ik); use max_ik=0")
-    return lambda P: np.asarray(workcell.reachable(P, budget_s=0.0), bool)
 
 
 def shell_radius(dataset=None, minimum: float = MIN_SHELL_RADIUS) -> float:

@@ -73,10 +73,6 @@ def bench_recovery(cases: int, steps: int) -> dict:
     return out
 
 
-def _flip_ok(result) -> bool:
-    """A flip's outcome (``ok``; older workcells called it ``success``)."""
-    return bool(result.ok if hasattr(result, "ok") else result.success)
-
 
 def bench_grasp(objects: list[str], placements: int, steps: int, feasible: bool = True) -> dict:
     from actnerf_lite.sim.workcell import Workcell
@@ -100,7 +96,7 @@ def bench_grasp(objects: list[str], placements: int, steps: int, feasible: bool 
                 results.append({"yaw_deg": yaw, "success": False, "reason": "no executable grasp"})
                 continue
             r = wc.flip(choice.best.to_sim_grasp())
-            results.append({"yaw_deg": yaw, "success": _flip_ok(r), "reason": r.reason, "score": choice.best.score,
+            results.append({"yaw_deg": yaw, "success": r.ok, "reason": r.reason, "score": choice.best.score,
                             "closing_axis": choice.best.closing_axis.tolist(),
                             "rot_err_deg": r.rot_err_deg, "pos_err_m": r.pos_err_m})
         wc.close()

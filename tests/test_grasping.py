@@ -2,6 +2,7 @@
 from __future__ import annotations
 
 import copy
+from dataclasses import dataclass
 
 import numpy as np
 import pytest
@@ -10,7 +11,6 @@ import torch
 from actnerf_lite.configs import GraspConfig
 from actnerf_lite.grasping import (
     MIN_OPACITY,
-    FeasibilityCheck,
     GraspCandidate,
     best_grasp,
     choose_feasible,
@@ -30,6 +30,14 @@ def run(rubiks_sphere):
 @pytest.fixture(scope="module")
 def result(run):
     return best_grasp(run.ensemble, obj_height=run.obj.height)
+
+
+@dataclass
+class Verdict:
+    """A stand-in for the flip planner's answer (ok / reason)."""
+
+    ok: bool
+    reason: str
 
 
 def _probe(result, **change) -> GraspCandidate:
@@ -103,11 +111,11 @@ def test_choose_feasible_skips_grasps_the_robot_cannot_execute(result):
     first = result.best
     calls = []
 
-    def feasible(grasp) -> FeasibilityCheck:
+    def feasible(grasp) -> Verdict:
         calls.append(grasp)
         if np.allclose(grasp.center_obj, first.center):
-            return FeasibilityCheck(False, "out of reach")
-        return FeasibilityCheck(True, "ok")
+            return Verdict(False, "out of reach")
+        return Verdict(True, "ok")
 
     chosen = choose_feasible(result, feasible)
     assert chosen.best is not None and chosen.best is not first
@@ -115,7 +123,7 @@ def test_choose_feasible_skips_grasps_the_robot_cannot_execute(result):
     assert chosen.plan is not None and chosen.plan.ok
     assert (first, "reach: out of reach") in chosen.pruned and first not in chosen.candidates
     assert result.best is first and result.plan is None  # the input is left alone
-    none = choose_feasible(result, lambda g: FeasibilityCheck(False, "no"), max_checks=3)
+    none = choose_feasible(result, lambda g: Verdict(False, "no"), max_checks=3)
     assert none.best is None and not none.flip_possible and none.prune_counts["reach"] == 3 and none.plan is None
 
 
