@@ -224,7 +224,9 @@ def write_table(rows: list[dict], out_dir: Path, name: str, note: str = "") -> t
         w.writerows(rows)
 
     def fmt(v):
-        return f"{v:.1f}" if isinstance(v, float) else str(v)
+        if not isinstance(v, float):
+            return str(v)
+        return f"{v:.1f}" if abs(v) >= 1 or v == 0 or not np.isfinite(v) else f"{v:.3g}"
 
     lines = [f"# {name}", "", note, "", "| " + " | ".join(keys) + " |", "|" + "---|" * len(keys)]
     lines += ["| " + " | ".join(fmt(r[k]) for k in keys) + " |" for r in rows]

@@ -1,0 +1,41 @@
+"""The stage configs: each default stated once (fast mode read at construction), the --help texts
+read them, a 0 stays a 0."""
+from __future__ import annotations
+
+import os
+
+import pytest
+
+from actnerf_lite.configs import GraspConfig, PlannerConfig, RecoveryConfig, Table3Config, default_of, default_text
+
+
+def test_fast_mode_is_read_when_a_config_is_made(monkeypatch):
+    monkeypatch.setenv("ACTNERF_FAST", "0")
+    real = PlannerConfig()
+    monkeypatch.setenv("ACTNERF_FAST", "1")
+    fast = PlannerConfig()
+    assert (real.n_candidates, real.k) == (300, 10)  # the paper's bi-level search: n = 300, k = 10
+    assert fast.n_candidates < real.n_candidates and fast.k < real.k
+    assert default_of(PlannerConfig, "n_candidates") == 300
+    assert default_of(PlannerConfig, "n_candidates", fast=True) == fast.n_candidates
+    assert default_text(PlannerConfig, "k") == f"default 10, fast {fast.k}"
+    assert default_text(PlannerConfig, "lam") == "default 1.0"  # lambda = 1 (paper eq. 6)
+    assert os.environ["ACTNERF_FAST"] == "1"  # default_of leaves the mode as it found it
+    with pytest.raises(KeyError, match="no setting"):
+        default_of(PlannerConfig, "kind")
+
+
+def test_the_loop_preset_is_a_smaller_recovery(monkeypatch):
+    monkeypatch.setenv("ACTNERF_FAST", "0")
+    full, loop = RecoveryConfig(), RecoveryConfig.loop()
+    assert len(loop.optimisers) * (1 + loop.n_starts) * loop.max_evals < 0.1 * (
+        len(full.optimisers) * (1 + full.n_starts) * full.max_evals)
+    assert loop.polish_steps > 0  # the polish stays: it is what makes the result precise
+    assert set(Table3Config().recovery.optimisers) == {"nelder-mead", "cobyla", "powell", "adam"}
+
+
+def test_zero_means_zero():
+    assert RecoveryConfig(polish_steps=0).polish_steps == 0
+    assert RecoveryConfig(n_starts=0).n_starts == 0
+    assert GraspConfig(threshold=0.0).threshold == 0.0
+    assert PlannerConfig(flip_cost=0.0, lam=0.0).flip_cost == 0.0
