@@ -14,8 +14,8 @@ from actnerf_lite.cameras import Intrinsics
 from actnerf_lite.configs import AcquisitionConfig, ActiveNeRFConfig, PlannerConfig
 from actnerf_lite.dataset import ViewDataset
 from actnerf_lite.objects import load_object
-from actnerf_lite.policies import RandomPolicy
-from actnerf_lite.views import GroundTruthRenderer, training_poses
+from actnerf_lite.training import nearest_view_angle_deg
+from actnerf_lite.views import GroundTruthRenderer, training_poses, validation_poses
 
 H = 0.1  # half size of the test cube (m)
 N = 16  # samples per ray
@@ -176,30 +176,44 @@ def fake_state() -> pl.RobotState:
     return pl.RobotState(np.eye(4), cams, lambda P: P[:, :3, 3][:, 1] > -0.05, BASES)
 
 
-def below_share(policy, model, ds, intr, seeds=range(4)) -> tuple[float, list]:
-    actions = [policy.choose(model, ds, fake_state(), intr, np.random.default_rng(s)) for s in seeds]
-    return float(np.mean([a.below_centre for a in actions])), actions
-
-
-def test_policy_picks_reachable_in_frame_views_of_the_unseen_underside(top_views):
-    obj, intr, ds = top_views
+@pytest.fixture(scope="module")
+def fitted(top_views):
+    obj, _, ds = top_views
     m = ActiveNeRF(obj.box_half_size, small_config(), device="cpu")
     m.fit(ds, steps=150, progress=False)
+    return m
+
+
+def test_training_views_promise_less_variance_reduction_than_unexplored_ones(top_views, fitted):
+    # ActiveNeRF's premise: where the training views already constrain the model, its variance is
+    # low and a view adds little; views far from every training view promise more
+    obj, _, ds = top_views
+    intr = Intrinsics(10, 10, 45.0)
+    far = validation_poses(obj, 64)
+    far = far[nearest_view_angle_deg(far, ds.poses) >= 40]
+    assert len(far) >= 10
+    seen = expected_variance_reduction(fitted, ds.poses, intr, 16)
+    unseen = expected_variance_reduction(fitted, far, intr, 16)
+    assert seen.mean() < 0.75 * unseen.mean(), (seen.mean(), unseen.mean())
+
+
+def test_policy_picks_the_best_reachable_in_frame_candidate(top_views, fitted):
+    _, intr, ds = top_views
+    score_intr = Intrinsics(10, 10, 45.0)
     cfg = AcquisitionConfig(n_candidates=48, image_size=10, n_samples=16, n_alternatives=4)
-    policy = ActiveNeRFPolicy(config=cfg)
-    share, actions = below_share(policy, m, ds, intr)
-    rnd, _ = below_share(RandomPolicy(n_samples=48), m, ds, intr)
-    assert share >= 0.75 and share > rnd, (share, rnd)
-    points = pl.object_points(m)
-    for a in actions:
+    points = pl.object_points(fitted)
+    for seed in range(3):
+        a = ActiveNeRFPolicy(config=cfg).choose(fitted, ds, fake_state(), intr, np.random.default_rng(seed))
         assert a.kind == "move" and a.T_world_obj_after is None
         assert fake_state().check_reachable(a.T_world_cam[None])[0]
-        assert pl.in_frame(a.T_obj_cam[None], points, Intrinsics(10, 10, 45.0), cfg.border_margin)[0]
+        assert pl.in_frame(a.T_obj_cam[None], points, score_intr, cfg.border_margin)[0]
         np.testing.assert_allclose(a.T_obj_cam, a.T_world_cam)  # object at the origin
         assert a.alternatives_obj.shape == (4, 4, 4) and a.L == -a.U and a.U > 0
-        # the fallbacks are reachable candidates scored no higher than the choice
+        assert a.counts["scored"] == a.counts["in_frame"] <= a.counts["reachable"] < a.counts["sampled"] == 48
+        # its score is recomputed independently; the fallbacks are reachable and score no higher
+        assert expected_variance_reduction(fitted, a.T_obj_cam[None], score_intr, 16)[0] == pytest.approx(a.U)
         assert fake_state().check_reachable(a.alternatives_obj).all()
-        alt = expected_variance_reduction(m, a.alternatives_obj, Intrinsics(10, 10, 45.0), 16)
+        alt = expected_variance_reduction(fitted, a.alternatives_obj, score_intr, 16)
         assert (alt <= a.U + 1e-9).all() and (np.diff(alt) <= 1e-9).all()
 
 
