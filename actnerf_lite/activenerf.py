@@ -355,12 +355,14 @@ class ActiveNeRFPolicy:
     pose, in runs with flips (ActNeRF paper V-B: "a predetermined flip ... at a specific
     iteration, assuming accurate post-flip object pose knowledge"). The paper does not say which
     iteration; the default 10 is the middle of its 20 iterations, so that both sides of the object
-    get the same number of views. ``choose`` itself never flips (ActiveNeRF cannot grasp).
+    get the same number of views. ``choose`` itself never flips (ActiveNeRF cannot grasp) and
+    ignores a flip the state offers.
     """
 
     config: AcquisitionConfig | None = None
     flip_at_iteration: int = 10
     name: str = "activenerf"
+    learner: str = "activenerf"  # the loop trains an ActiveNeRF learner for this policy (others: the ensemble)
 
     def flip_due(self, iteration: int) -> bool:
         """Whether the loop flips the object (externally, true pose) before ``iteration``'s view."""

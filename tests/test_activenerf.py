@@ -220,6 +220,7 @@ def test_policy_picks_the_best_reachable_in_frame_candidate(top_views, fitted):
 def test_policy_flip_protocol_and_bad_model(top_views):
     policy = ActiveNeRFPolicy()
     assert policy.flip_at_iteration == 10 and policy.flip_due(10) and not policy.flip_due(9)
+    assert policy.learner == "activenerf"
     obj, intr, ds = top_views
     from actnerf_lite.ensemble import NerfEnsemble
 
