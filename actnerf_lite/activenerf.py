@@ -33,16 +33,16 @@ unchanged (``V`` = the squared error); the same test gives 20.3 and 22.4 dB. Lik
 the learner trains on the segmented views with a black background and, by default, the kit's
 opacity-vs-mask term (:attr:`ActiveNeRFConfig.mask_weight`; 0 leaves ActiveNeRF's loss alone).
 
-The acquisition (:class:`ActiveNeRFPolicy`, ActiveNeRF's posterior variance reduction): adding a candidate view's
-ray ``r`` turns each sample's prior variance ``beta_i^2`` into the posterior
+The acquisition (:class:`ActiveNeRFPolicy`, ActiveNeRF's posterior variance reduction): adding a
+candidate view's ray ``r`` turns each sample's prior variance ``beta_i^2`` into the posterior
 ``(1 / beta_i^2 + w_i^2 / V(r))^-1``; the view's score is the reduction summed over its rays and
 samples, ``sum beta_i^4 w_i^2 / (V + w_i^2 beta_i^2)``, and the view with the largest reduction
 is taken. One departure: ``V`` is floored by ``beta_min`` (the variance of one opaque sample at
 the floor). ActiveNeRF's density is a ReLU, exactly 0 in empty space, so empty rays add nothing;
 the kit's softplus density is never 0, and since the reduction does not depend on the scale of
 the weights, a ray through faint empty-space density would count as much as one that hits the
-object (measured on the Cheez-It box above: 0.73 per empty ray against 0.13 per object ray without
-the floor, 0.004 against 0.064 with it).
+object (measured on the Cheez-It box above: 0.73 per empty ray against 0.13 per object ray
+without the floor, 0.004 against 0.064 with it).
 
 The ActNeRF paper's protocol (section V-B) gives ActiveNeRF no grasp-based flip (its partial
 model has no precise surface to grasp): an external manipulator flips the object at a fixed
