@@ -53,13 +53,11 @@ from actnerf_lite.geometry import (
 )
 from actnerf_lite.lie import pose_increment
 
-__all__ = ["ALPHA_1", "ALPHA_2", "MIN_SHELL_RADIUS", "Action", "BranchResult", "PlannerConfig", "RobotState",
-           "in_frame", "move_cost", "move_costs", "next_action", "object_points", "sample_candidates",
-           "search_branch", "shell_radius"]
-
 #: Eq. (8) weights as in the authors' code: Gamma = 0.5 (q_dist + 7 t_dist) / 8.
 ALPHA_1: float = 0.0625
 ALPHA_2: float = 0.4375
+#: alpha_3, the cost of a Flip, as :class:`PlannerConfig` states it (for policies without a config).
+FLIP_COST: float = PlannerConfig.flip_cost
 #: Smallest shell radius r0 (metres).
 MIN_SHELL_RADIUS: float = 0.35
 
@@ -208,8 +206,8 @@ class Action:
     pose the arm moves to; ``below_centre``: the camera is below the object's centre in that frame
     (it sees what top views never see). ``T_world_obj_after``: the believed object pose after a
     flip (None for a move). ``alternatives_obj`` (K, 4, 4): fallback camera poses in the same frame
-    as ``T_obj_cam``, best first (the loop tries them when the chosen pose turns out unreachable);
-    ``alternatives_world`` the same poses in the world.
+    as ``T_obj_cam``, best first (the loop tries them when the chosen pose turns out unreachable;
+    in the world they are ``T_world_obj_after`` (or, for a move, the believed pose) times them).
     """
 
     kind: str
@@ -227,7 +225,6 @@ class Action:
     r0: float = float("nan")
     T_world_obj_after: np.ndarray | None = None
     alternatives_obj: np.ndarray = field(default_factory=lambda: np.zeros((0, 4, 4)))
-    alternatives_world: np.ndarray = field(default_factory=lambda: np.zeros((0, 4, 4)))
     branches: dict[str, BranchResult] = field(default_factory=dict)
     notes: list[str] = field(default_factory=list)
 
@@ -642,5 +639,4 @@ def next_action(ensemble, state: RobotState, intr: Intrinsics | None = None, con
                   U=best.U, Gamma=best.Gamma, L=best.L, below_centre=bool(best.T_obj_cam[2, 3] < 0.0),
                   counts=best.counts, seconds=time.perf_counter() - t0, lam=cfg.lam, normaliser=norm, r0=r0,
                   T_world_obj_after=best.T_world_obj.copy() if best.name == "flip" else None,
-                  alternatives_obj=best.alternatives_obj, alternatives_world=best.alternatives_world,
-                  branches=branches, notes=notes)
+                  alternatives_obj=best.alternatives_obj, branches=branches, notes=notes)
