@@ -24,8 +24,9 @@ class FitConfig:
     steps: int = field(default_factory=lambda: fast_or(400, 60))
     batch_rays: int = 4096
     n_samples: int = 64  # samples per ray inside the cube
-    lr: float = 0.1
-    lr_decay_steps: int = 2000  # lr halves every this many steps
+    lr: float = 0.2
+    lr_decay_steps: int = 300  # lr halves every this many steps (counted over all fits) ...
+    lr_min: float = 0.05  # ... down to this floor, so that views added late are still learned
     mask_weight: float = 0.1  # opacity vs mask (segmented images)
     warmup_steps: int = 30  # steps after each space carving before the occupancy follows the density
     occupancy_every: int = 16  # refresh the occupancy grid every this many steps

@@ -16,7 +16,6 @@ space the density had emptied can be filled again by what the new views show.
 from __future__ import annotations
 
 import dataclasses
-import pickle
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -186,7 +185,7 @@ class NerfEnsemble:
                 loss = loss + cfg.mask_weight * ((out.opacity - pool.mask[idx][None]) ** 2).mean(-1).sum()
             self.optimizer.zero_grad(set_to_none=True)  # backward then hands over its fresh gradient
             loss.backward()
-            lr = cfg.lr * 0.5 ** (self.total_steps / cfg.lr_decay_steps)
+            lr = max(cfg.lr * 0.5 ** (self.total_steps / cfg.lr_decay_steps), cfg.lr_min)
             for group in self.optimizer.param_groups:
                 group["lr"] = lr
             self.optimizer.step()
@@ -320,7 +319,7 @@ class NerfEnsemble:
             raise FileNotFoundError(f"no saved ensemble at {path}")
         try:
             state = torch.load(path, map_location="cpu", weights_only=True)
-        except (pickle.UnpicklingError, RuntimeError, EOFError, ValueError) as exc:
+        except Exception as exc:  # noqa: BLE001  (refused pickles, truncated or foreign files alike)
             raise ValueError(f"{path} is not a model saved by actnerf_lite (NerfEnsemble.save), so it was "
                              f"not loaded: {str(exc).splitlines()[0]}") from None
         if not isinstance(state, dict) or state.get("format") != STATE_FORMAT:

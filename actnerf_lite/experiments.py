@@ -26,6 +26,7 @@ from tqdm.auto import tqdm
 from actnerf_lite import geometry as geo
 from actnerf_lite.cameras import Intrinsics
 from actnerf_lite.config import fast_or
+from actnerf_lite.configs import FitConfig
 from actnerf_lite.objects import OBJECT_NAMES
 from actnerf_lite.pose_recovery import reacquire, torch_threads
 
@@ -108,13 +109,13 @@ def _row_runs(rec, row: str):
 
 
 def table3(objects: tuple[str, ...] | None = None, n_cases: int | None = None, out_dir: str | Path = ".",
-           seed: int = 0, fit_seconds: float | None = None, n_starts: int | None = None,
+           seed: int = 0, fit_steps: int | None = None, n_starts: int | None = None,
            max_evals: int | None = None, loss: str = "ssd", progress: bool = True) -> dict:
     """Reproduce Table III; writes ``table3.md`` and ``table3.csv`` to ``out_dir``.
 
     Defaults (real / fast mode): all five objects / cheezit, 30 / 3 cases per object, 5 / 2
-    perturbed starts, 60 / 40 evaluations per scipy run, 40 / 10 s of fitting per object
-    (ground-truth views over the whole sphere), 64 px captures from 4 cameras.
+    perturbed starts, 60 / 40 evaluations per scipy run, ``FitConfig().steps`` training steps per
+    object (ground-truth views over the whole sphere), 64 px captures from 4 cameras.
     """
     from actnerf_lite.training import fit_object
     from actnerf_lite.views import GroundTruthRenderer
@@ -128,7 +129,7 @@ def table3(objects: tuple[str, ...] | None = None, n_cases: int | None = None, o
         raise ValueError(f"n_cases must be >= 1, got {n_cases}")
     n_starts = n_starts if n_starts is not None else fast_or(5, 2)
     max_evals = max_evals or fast_or(60, 40)
-    fit_seconds = fit_seconds or fast_or(40.0, 10.0)
+    fit_steps = fit_steps if fit_steps is not None else FitConfig().steps
     t_start = time.perf_counter()
     hits = {(row, multi, b): 0 for row in TABLE_ROWS for multi in (False, True) for b in ("tight", "loose")}
     secs = {(row, multi): [] for row in TABLE_ROWS for multi in (False, True)}
@@ -137,8 +138,8 @@ def table3(objects: tuple[str, ...] | None = None, n_cases: int | None = None, o
     for oi, name in enumerate(objects):
         k = OBJECT_NAMES.index(name)  # seeds follow the object, so split runs reproduce a full one
         with torch_threads(1):
-            run = fit_object(name, kind="sphere", n_views=fast_or(24, 16), res=fast_or(64, 32),
-                             members=fast_or(5, 3), seconds=fit_seconds, seed=seed + k, n_validation=1,
+            run = fit_object(name, view_set="sphere", n_views=fast_or(24, 16), image_size=fast_or(64, 32),
+                             members=fast_or(5, 3), steps=fit_steps, seed=seed + k, n_validation=1,
                              progress=False)
         run.renderer.close()
         renderer = GroundTruthRenderer(run.obj, CAPTURE_INTR)

@@ -44,6 +44,7 @@ class _WeightedRows(torch.autograd.Function):
         table, idx, w = ctx.saved_tensors
         grad_table = grad_w = None
         if ctx.needs_input_grad[0]:
+            grad = grad.contiguous()
             grad_table = torch.zeros_like(table)
             for k in range(idx.shape[1]):
                 grad_table.index_add_(0, idx[:, k], grad * w[:, k:k + 1])
@@ -173,14 +174,19 @@ class VoxelEnsembleField(torch.nn.Module):
         """Densities (1/m) of all members, (R, R, R, M)."""
         return F.softplus(self.grid()[..., : self.members].detach()) * self.sigma_scale
 
-    def forward(self, pts: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-        """Densities (M, P) and colours (M, P, 3) at object-frame points (P, 3)."""
+    def query(self, pts: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """Densities (P, M) and colours (P, M, 3) at object-frame points (P, 3) inside the cube,
+        samples first (what the renderer composites); points outside read the boundary voxels."""
         M = self.members
         out = trilinear(self.table, pts / self.half_size, self.resolution)  # (P, 4M)
+        density, colour = out.split([M, 3 * M], dim=1)
+        return F.softplus(density) * self.sigma_scale, torch.sigmoid(colour).view(-1, M, 3)
+
+    def forward(self, pts: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """Densities (M, P) and colours (M, P, 3) at object-frame points (P, 3); empty outside the cube."""
+        sigma, rgb = self.query(pts)
         inside = (pts.abs() <= self.half_size).all(dim=-1)
-        sigma = F.softplus(out[:, :M].T) * self.sigma_scale * inside  # empty outside the cube
-        rgb = torch.sigmoid(out[:, M:].view(-1, M, 3).transpose(0, 1))
-        return sigma, rgb
+        return (sigma * inside[:, None]).T, rgb.transpose(0, 1)
 
     @torch.no_grad()
     def mean_member(self) -> "VoxelEnsembleField":

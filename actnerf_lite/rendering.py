@@ -92,25 +92,26 @@ def composite_packed(sigma: torch.Tensor, rgb: torch.Tensor, t: torch.Tensor, de
     a ray, by ``t``; skipped samples have zero density, so leaving them out changes nothing.
 
     Args:
-        sigma: densities (M, K); rgb: colours (M, K, 3); t, delta: positions and bin widths (K,).
-        ray: the ray of each sample (K,), non-decreasing; n_rays: R.
+        sigma: densities (K, M); rgb: colours (K, M, 3) (samples first, M members);
+        t, delta: positions and bin widths (K,); ray: the ray of each sample (K,), non-decreasing;
+        n_rays: R.
 
-    Returns rgb (M, R, 3), depth (M, R), opacity (M, R) and the weights alpha_i (M, K). The
+    Returns rgb (M, R, 3), depth (M, R), opacity (M, R) and the weights alpha_i (K, M). The
     per-ray exclusive sum of the optical thickness is one running sum over all K samples minus
     its value at each ray's first sample, in float64 so that the difference keeps float32
     precision however long the running sum grows.
     """
-    M = sigma.shape[0]
-    tau = sigma * delta
-    run = torch.cumsum(tau.double(), dim=-1) - tau.double()  # exclusive running sum (M, K)
+    tau = sigma * delta[:, None]
+    tau64 = tau.double()
+    run = torch.cumsum(tau64, dim=0) - tau64  # exclusive running sum (K, M)
     counts = torch.bincount(ray, minlength=n_rays)
-    first = (torch.cumsum(counts, 0) - counts)[ray]  # index of each sample's first sample
-    trans = torch.exp(-(run - run[:, first])).to(sigma.dtype)
-    weights = trans * (1.0 - torch.exp(-tau))
-    out_rgb = sigma.new_zeros(M, n_rays, 3).index_add(1, ray, weights[..., None] * rgb)
-    depth = sigma.new_zeros(M, n_rays).index_add(1, ray, weights * t)
-    opacity = sigma.new_zeros(M, n_rays).index_add(1, ray, weights)
-    return out_rgb, depth, opacity, weights
+    first = (torch.cumsum(counts, 0) - counts)[ray]  # index of each sample's ray's first sample
+    trans = torch.exp(run[first] - run).to(sigma.dtype)
+    weights = trans * -torch.expm1(-tau)  # (K, M)
+    M = sigma.shape[1]
+    per_ray = torch.cat([weights[..., None] * rgb, (weights * t[:, None])[..., None], weights[..., None]], -1)
+    acc = sigma.new_zeros(n_rays, M, 5).index_add(0, ray, per_ray).permute(1, 0, 2)  # (M, R, 5)
+    return acc[..., :3], acc[..., 3], acc[..., 4], weights
 
 
 def render_rays(
@@ -126,8 +127,9 @@ def render_rays(
     """Render rays (R, 3) through a field restricted to the cube ``[-h, h]^3``.
 
     Rays that miss the cube get zero weights (black, zero opacity, zero depth). When the field
-    has an occupancy grid (``field.occupied(points) -> bool``), only the samples in occupied cells
-    are evaluated and composited (empty-space skipping). ``with_weights`` also returns the
+    has an occupancy grid (``field.occupied(points) -> bool``, inside the cube only), only the
+    samples in occupied cells are evaluated (by ``field.query``, samples first) and composited:
+    empty-space skipping. ``with_weights`` also returns the
     weights of every sample, (M, R, N).
     """
     t_near, t_far, _ = ray_box_intersect(origins, dirs, half_size)
@@ -137,11 +139,13 @@ def render_rays(
     occupied = getattr(field, "occupied", None)
     if occupied is None:
         keep = torch.arange(R * N, device=pts.device)
+        sigma, rgb = field(pts)
+        sigma, rgb = sigma.T, rgb.transpose(0, 1)
     else:
         keep = occupied(pts).nonzero()[:, 0]  # row-major: sorted by ray, then by t
-    sigma, rgb = field(pts[keep])
+        sigma, rgb = field.query(pts[keep])
     rgb_out, depth, opacity, w = composite_packed(sigma, rgb, t.reshape(-1)[keep], delta.reshape(-1)[keep],
                                                   keep // N, R)
-    weights = w.new_zeros(w.shape[0], R * N).index_copy(1, keep, w).view(-1, R, N) if with_weights \
+    weights = w.new_zeros(R * N, w.shape[1]).index_copy(0, keep, w).T.reshape(-1, R, N) if with_weights \
         else w.new_zeros(0)
     return RayOutputs(rgb=rgb_out, depth=depth, opacity=opacity, weights=weights, t=t)

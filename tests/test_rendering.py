@@ -11,7 +11,7 @@ import torch.nn.functional as F
 from actnerf_lite.cameras import Intrinsics, ray_depth_to_zdepth, rays_from_poses, zdepth_to_ray_depth
 from actnerf_lite.fields import VoxelEnsembleField, trilinear
 from actnerf_lite.geometry import look_at
-from actnerf_lite.rendering import composite, ray_box_intersect, render_rays
+from actnerf_lite.rendering import composite, composite_packed, ray_box_intersect, render_rays
 
 H = 0.1  # half side of the modelled cube
 
@@ -35,7 +35,7 @@ def ray_along_x(n: int = 1, start: float = -0.5):
 @pytest.mark.parametrize("sigma", [1.0, 10.0, 40.0])
 def test_constant_density_slab_matches_closed_form(sigma):
     o, d = ray_along_x()
-    out = render_rays(constant_field(sigma), o, d, H, n_samples=512)
+    out = render_rays(constant_field(sigma), o, d, H, n_samples=512, with_weights=True)
     L = 2 * H
     t0 = 0.5 - H
     opacity = 1 - math.exp(-sigma * L)
@@ -92,6 +92,30 @@ def test_composite_weights_are_eq2():
     assert torch.allclose(w, torch.tensor(expected), atol=1e-6)
 
 
+def test_packed_compositing_equals_the_dense_quadrature():
+    """Leaving out zero-density samples (what empty-space skipping does) changes nothing: the
+    packed running-sum compositing against the dense eq. (2), on random rays of unequal lengths."""
+    g = torch.Generator().manual_seed(0)
+    M, R, N = 3, 40, 24
+    sigma = torch.rand(M, R, N, generator=g) * 60.0
+    keep = torch.rand(R, N, generator=g) < 0.4
+    keep[5] = False  # a ray with no live sample at all
+    sigma = sigma * keep  # skipped samples are empty for every member
+    rgb = torch.rand(M, R, N, 3, generator=g)
+    delta = torch.rand(R, N, generator=g) * 0.01 + 1e-3
+    t = torch.cumsum(delta, 1)
+    dense = composite(sigma, rgb, t, delta)
+    flat = keep.reshape(-1).nonzero()[:, 0]
+    out_rgb, depth, opacity, w = composite_packed(
+        sigma.reshape(M, -1)[:, flat].T, rgb.reshape(M, -1, 3)[:, flat].transpose(0, 1), t.reshape(-1)[flat],
+        delta.reshape(-1)[flat], flat // N, R)
+    assert torch.allclose(out_rgb, dense.rgb, atol=1e-5)
+    assert torch.allclose(depth, dense.depth, atol=1e-6)
+    assert torch.allclose(opacity, dense.opacity, atol=1e-6)
+    assert torch.allclose(w.T, dense.weights.reshape(M, -1)[:, flat], atol=1e-6)
+    assert opacity[:, 5].abs().max() == 0
+
+
 def test_camera_rays_point_at_the_target_and_depth_conversion_roundtrips():
     intr = Intrinsics(9, 9, 60.0)
     T = look_at(np.array([0.0, -0.4, 0.2]), np.zeros(3))
@@ -106,13 +130,22 @@ def test_camera_rays_point_at_the_target_and_depth_conversion_roundtrips():
     assert d[0, 0, 4, 2] > d[0, 8, 4, 2]
 
 
-def test_trilinear_matches_grid_sample():
+def test_trilinear_matches_grid_sample_values_and_gradients():
+    """Values and both gradients (table: training; points: pose recovery) against ``grid_sample``
+    differentiated by autograd."""
     torch.manual_seed(0)
     f = VoxelEnsembleField(2, 8, 1.0)
-    pts = torch.rand(200, 3) * 1.8 - 0.9
-    grid = f.grid().permute(3, 0, 1, 2)[None]
+    pts = (torch.rand(200, 3) * 1.8 - 0.9).requires_grad_()
+    table = f.table.detach().clone().requires_grad_()
+    grid = table.view(8, 8, 8, 8).permute(3, 0, 1, 2)[None]
     ref = F.grid_sample(grid, pts.view(1, 1, 1, -1, 3), align_corners=True).view(8, -1).T
-    assert torch.allclose(trilinear(f.table, pts, 8), ref, atol=1e-5)
+    mine = trilinear(table, pts, 8)
+    assert torch.allclose(mine, ref, atol=1e-5)
+    upstream = torch.randn_like(ref)
+    g_ref = torch.autograd.grad((ref * upstream).sum(), (table, pts))
+    g_mine = torch.autograd.grad((mine * upstream).sum(), (table, pts))
+    assert torch.allclose(g_mine[0], g_ref[0], atol=1e-5)
+    assert torch.allclose(g_mine[1], g_ref[1], atol=1e-4)
 
 
 def test_members_start_distinct_and_reproducible():
@@ -144,9 +177,34 @@ def test_occupancy_skipping_does_not_change_the_image():
     intr = Intrinsics(12, 12, 50.0)
     o, d = rays_from_poses(look_at(np.array([0.2, 0.25, 0.3])), intr)
     o, d = o.reshape(-1, 3), d.reshape(-1, 3)
-    full = render_rays(lambda p: f(p), o, d, H, 48)
+    full = render_rays(lambda p: f(p), o, d, H, 48, with_weights=True)
     f.update_occupancy()
     assert f.occupancy.float().mean() < 0.5
-    skipped = render_rays(f, o, d, H, 48)
+    skipped = render_rays(f, o, d, H, 48, with_weights=True)
     assert torch.allclose(full.rgb, skipped.rgb, atol=2e-3)
     assert torch.allclose(full.opacity, skipped.opacity, atol=2e-3)
+    assert torch.allclose(full.weights, skipped.weights, atol=2e-3)
+    # the occupancy refresh never opens a cell outside the allowed ones (the space carving)
+    allowed = f.cell_centres()[:, 0] > 0
+    f.update_occupancy(allowed=allowed)
+    assert f.occupancy.any() and not (f.occupancy & ~allowed).any()
+
+
+def test_mean_member_of_identical_members_renders_the_same_image():
+    """Where the members agree, the one-member mean field renders the ensemble's image."""
+    f = VoxelEnsembleField(3, 16, H, seed=4)
+    with torch.no_grad():
+        g = f.grid()
+        g[..., 1] = g[..., 0]
+        g[..., 2] = g[..., 0]
+        g[..., 3 + 3:3 + 6] = g[..., 3:6]
+        g[..., 3 + 6:3 + 9] = g[..., 3:6]
+        g[4:10, 4:10, 4:10, :3] = 3.0
+    intr = Intrinsics(10, 10, 50.0)
+    o, d = rays_from_poses(look_at(np.array([0.2, -0.25, 0.3])), intr)
+    o, d = o.reshape(-1, 3), d.reshape(-1, 3)
+    ens = render_rays(f, o, d, H, 32)
+    one = render_rays(f.mean_member(), o, d, H, 32)
+    assert one.rgb.shape[0] == 1
+    assert torch.allclose(one.rgb[0], ens.rgb[0], atol=1e-4)
+    assert torch.allclose(one.opacity[0], ens.opacity[0], atol=1e-4)
