@@ -28,6 +28,7 @@ class FitConfig:
     lr_decay_steps: int = 300  # lr halves every this many steps (counted over all fits) ...
     lr_min: float = 0.05  # ... down to this floor, so that views added late are still learned
     mask_weight: float = 0.1  # opacity vs mask (segmented images)
+    carve_votes: int = 2  # views that must see a cell as background before it is carved empty
     warmup_steps: int = 30  # steps after each space carving before the occupancy follows the density
     occupancy_every: int = 16  # refresh the occupancy grid every this many steps
 

@@ -7,11 +7,12 @@ and random-number state, which is what the active-learning loop does after each 
 a saved ensemble continues exactly as if it had never stopped.
 
 Empty-space skipping. Samples in cells that the occupancy grid marks empty are never evaluated.
-The grid starts as the space carving of every view (a cell is empty when a segmented view sees it
-as background) and, after ``warmup_steps``, follows the learned density (inside the carving) every
-``occupancy_every`` steps. When the dataset has grown since the last carving (new views, e.g. of
-the underside after a flip), the grid is reset to the carving of ALL views before training, so that
-space the density had emptied can be filled again by what the new views show.
+The grid starts as the space carving of every view (a cell is empty when ``carve_votes``
+segmented views see it as background) and, after ``warmup_steps``, follows the learned density,
+inside the carving, every ``occupancy_every`` steps. When the dataset has grown since the last
+carving (new views, e.g. of the underside after a flip), the grid is reset to the carving of ALL
+views before training, so that space the density had emptied can be filled again by what the new
+views show.
 """
 from __future__ import annotations
 
@@ -71,15 +72,15 @@ class EnsembleRender:
         return self.depth.var(0, unbiased=False)
 
 
-def carve_occupancy(points: torch.Tensor, dataset: ViewDataset, dilate_px: int = 2) -> torch.Tensor:
-    """Space carving: a point is empty if some segmented view sees it outside the object's mask.
-
-    Points outside every view, or seen only by unsegmented views, stay occupied. Returns (P,) bool.
+def carve_occupancy(points: torch.Tensor, dataset: ViewDataset, dilate_px: int = 2, min_votes: int = 1) -> torch.Tensor:
+    """Space carving: a point is empty when at least ``min_votes`` segmented views see it outside
+    the object's mask (dilated by ``dilate_px`` pixels); 2 votes keep one bad mask from carving the
+    object. Points seen by fewer views, or only by unsegmented views, stay occupied. (P,) bool.
     """
     from scipy.ndimage import binary_dilation
 
     pts = points.cpu().numpy().astype(float)
-    keep = np.ones(len(pts), dtype=bool)
+    votes = np.zeros(len(pts), dtype=int)
     for v in dataset.views:
         if not v.segmented:
             continue
@@ -89,10 +90,8 @@ def carve_occupancy(points: torch.Tensor, dataset: ViewDataset, dilate_px: int =
         w = np.floor(np.nan_to_num(uv[:, 1], nan=-1)).astype(int)
         ok &= (u >= 0) & (u < v.intr.width) & (w >= 0) & (w < v.intr.height)
         mask = binary_dilation(v.mask, iterations=dilate_px) if dilate_px else v.mask
-        outside = np.zeros(len(pts), dtype=bool)
-        outside[ok] = ~mask[w[ok], u[ok]]
-        keep &= ~outside
-    return torch.as_tensor(keep)
+        votes[ok] += ~mask[w[ok], u[ok]]
+    return torch.as_tensor(votes < min_votes)
 
 
 class NerfEnsemble:
@@ -140,7 +139,8 @@ class NerfEnsemble:
         """Reset the occupancy grid to the space carving of all of ``dataset``'s views; it follows
         the learned density again ``warmup_steps`` steps later (done by :meth:`fit` whenever the
         dataset has grown since the last reset)."""
-        self.carved = carve_occupancy(self.field.cell_centres(), dataset).to(self.device)
+        carved = carve_occupancy(self.field.cell_centres(), dataset, min_votes=self.config.carve_votes)
+        self.carved = carved.to(self.device)
         self.field.occupancy.copy_(self.carved)
         self.carved_views = len(dataset)
         self.steps_since_carve = 0

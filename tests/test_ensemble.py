@@ -15,7 +15,7 @@ import torch
 from actnerf_lite.__main__ import main
 from actnerf_lite.cameras import Intrinsics
 from actnerf_lite.dataset import ViewDataset
-from actnerf_lite.ensemble import FitConfig, NerfEnsemble
+from actnerf_lite.ensemble import FitConfig, NerfEnsemble, carve_occupancy
 from actnerf_lite.geometry import hemisphere_fibonacci, look_at
 from actnerf_lite.metrics import density_mesh, evaluate_psnr, fscore, psnr
 from actnerf_lite.objects import load_object
@@ -206,13 +206,28 @@ def test_views_added_later_fill_space_the_occupancy_had_emptied(top_and_bottom):
     everything = model()
     everything.fit(_dataset(intr, top, bottom), steps=2 * steps, progress=False)
     reference = evaluate_psnr(everything, val)["psnr_unexposed"]
-    # measured: before 16.8, after 20.9, erased 20.0 (15.4 when the grid is not re-carved), all views
+    # measured: before 16.8, after 21.0, erased 20.1 (15.3 when the grid is not re-carved), all views
     # from the start 21.9 dB
     assert after > before + 3.0, (before, after)
     assert after > reference - 1.5, (after, reference)
     assert after_erased > before + 2.0, (before, after_erased)
     inside = (erased.field.cell_centres().abs() < torch.as_tensor(obj.mesh.extents / 2 - 0.005)).all(1)
     assert erased.field.occupancy[inside & lower].float().mean() > 0.9
+
+
+def test_space_carving_needs_two_views_so_one_bad_mask_carves_nothing(spam_views):
+    """Against the object's own box: with two votes a view whose mask missed the object entirely
+    carves none of it (with one vote it carves it all), and space around the object is carved."""
+    ds = ViewDataset(list(spam_views.dataset.views))
+    v = ds.views[0]
+    ds.add(v.rgb, np.zeros_like(v.mask), v.T_obj_cam, v.intr)  # the segmenter found nothing here
+    cells = _fresh(spam_views).field.cell_centres()
+    inside = (cells.abs() < torch.as_tensor(spam_views.obj.mesh.extents / 2 - 0.004)).all(1)
+    corners = (cells.abs() > 0.9 * spam_views.obj.box_half_size).all(1)
+    assert inside.sum() > 20 and corners.sum() > 0
+    two, one = carve_occupancy(cells, ds, min_votes=2), carve_occupancy(cells, ds, min_votes=1)
+    assert two[inside].all() and not one[inside].any()
+    assert not two[corners].any() and not one[corners].any()
 
 
 def test_fscore_of_a_mesh_against_itself_and_a_shifted_copy():
