@@ -24,9 +24,8 @@ class FitConfig:
     steps: int = field(default_factory=lambda: fast_or(400, 60))
     batch_rays: int = 4096
     n_samples: int = 64  # samples per ray inside the cube
-    lr: float = 0.2
-    lr_decay_steps: int = 300  # lr halves every this many steps (counted over all fits) ...
-    lr_min: float = 0.05  # ... down to this floor, so that views added late are still learned
+    lr: float = 0.1
+    lr_decay_steps: int = 2000  # lr halves every this many steps (counted over all fits)
     mask_weight: float = 0.1  # opacity vs mask (segmented images)
     carve_votes: int = 2  # views that must see a cell as background before it is carved empty
     warmup_steps: int = 30  # steps after each space carving before the occupancy follows the density

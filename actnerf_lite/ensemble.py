@@ -177,7 +177,7 @@ class NerfEnsemble:
                 break
             idx = torch.randint(0, n, (min(cfg.batch_rays, n),), device=self.device, generator=self.generator)
             out = render_rays(self.field, pool.origins[idx], pool.dirs[idx], self.half_size,
-                              cfg.n_samples, jitter=True, generator=self.generator)
+                              cfg.n_samples, jitter=True, generator=self.generator, with_weights=False)
             target = pool.rgb[idx]
             # each member's mean squared error, summed over members (members train independently)
             loss = ((out.rgb - target[None]) ** 2).sum(-1).mean(-1).sum()
@@ -185,7 +185,7 @@ class NerfEnsemble:
                 loss = loss + cfg.mask_weight * ((out.opacity - pool.mask[idx][None]) ** 2).mean(-1).sum()
             self.optimizer.zero_grad(set_to_none=True)  # backward then hands over its fresh gradient
             loss.backward()
-            lr = max(cfg.lr * 0.5 ** (self.total_steps / cfg.lr_decay_steps), cfg.lr_min)
+            lr = cfg.lr * 0.5 ** (self.total_steps / cfg.lr_decay_steps)
             for group in self.optimizer.param_groups:
                 group["lr"] = lr
             self.optimizer.step()

@@ -61,7 +61,7 @@ class RayOutputs:
     rgb: torch.Tensor  # (M, R, 3)
     depth: torch.Tensor  # (M, R) distance along the ray, eq. (1)
     opacity: torch.Tensor  # (M, R)
-    weights: torch.Tensor  # (M, R, N) the alpha_i of eq. (2); empty unless asked for
+    weights: torch.Tensor  # (M, R, N) the alpha_i of eq. (2); empty when left out (with_weights=False)
     t: torch.Tensor  # (R, N) sample positions
 
 
@@ -122,15 +122,15 @@ def render_rays(
     n_samples: int,
     jitter: bool = False,
     generator: torch.Generator | None = None,
-    with_weights: bool = False,
+    with_weights: bool = True,
 ) -> RayOutputs:
     """Render rays (R, 3) through a field restricted to the cube ``[-h, h]^3``.
 
     Rays that miss the cube get zero weights (black, zero opacity, zero depth). When the field
     has an occupancy grid (``field.occupied(points) -> bool``, inside the cube only), only the
     samples in occupied cells are evaluated (by ``field.query``, samples first) and composited:
-    empty-space skipping. ``with_weights`` also returns the
-    weights of every sample, (M, R, N).
+    empty-space skipping. ``with_weights=False`` leaves out the dense weights of every sample,
+    (M, R, N), when only the images are needed (training and rendering do).
     """
     t_near, t_far, _ = ray_box_intersect(origins, dirs, half_size)
     t, delta = sample_bins(t_near, t_far, n_samples, jitter, generator)
