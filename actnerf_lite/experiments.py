@@ -110,12 +110,12 @@ def _row_result(rec, row: str) -> tuple[np.ndarray, float]:
 
 
 def table3(objects: tuple[str, ...] | None = None, config: Table3Config | None = None, out_dir: str | Path = ".",
-           progress: bool = True, fit_seconds: float | None = None) -> dict:
+           progress: bool = True) -> dict:
     """Reproduce Table III; writes ``table3.md`` and ``table3.csv`` to ``out_dir``.
 
     ``objects``: default all five (fast mode: cheezit); ``config``: cases per object, seed and the
-    recovery protocol (:class:`Table3Config`). Each object's model is fitted for 40 / 10 s (real /
-    fast) on ground-truth views over the whole sphere; captures are 64 px from 4 cameras.
+    recovery protocol and the training steps of each object's model (:class:`Table3Config`), fitted
+    on ground-truth views over the whole sphere; captures are 64 px from 4 cameras.
     """
     from actnerf_lite.training import fit_object
     from actnerf_lite.views import GroundTruthRenderer
@@ -132,7 +132,6 @@ def table3(objects: tuple[str, ...] | None = None, config: Table3Config | None =
         raise ValueError(f"Table III needs every optimiser: the recovery config runs {cfg.recovery.optimisers}, "
                          f"add {sorted(rows_needed - set(cfg.recovery.optimisers))}")
     seed = cfg.seed
-    fit_seconds = fit_seconds or fast_or(40.0, 10.0)
     t_start = time.perf_counter()
     hits = {(row, multi, b): 0 for row in TABLE_ROWS for multi in (False, True) for b in ("tight", "loose")}
     secs = {(row, multi): [] for row in TABLE_ROWS for multi in (False, True)}
@@ -141,9 +140,8 @@ def table3(objects: tuple[str, ...] | None = None, config: Table3Config | None =
     total = 0
     for oi, name in enumerate(objects):
         k = OBJECT_NAMES.index(name)  # seeds follow the object, so split runs reproduce a full one
-        run = fit_object(name, kind="sphere", n_views=fast_or(24, 16), res=fast_or(64, 32),
-                         members=fast_or(5, 3), seconds=fit_seconds, seed=seed + k, n_validation=1,
-                         progress=False)
+        run = fit_object(name, view_set="sphere", n_views=fast_or(24, 16), image_size=fast_or(64, 32),
+                         members=fast_or(5, 3), steps=cfg.fit_steps, seed=seed + k, n_validation=1, progress=False)
         run.renderer.close()
         renderer = GroundTruthRenderer(run.obj, CAPTURE_INTR)
         cases = post_flip_cases(run.obj, cfg.n_cases, seed + 1000 * k)

@@ -61,7 +61,7 @@ def fitted_model(name: str, view_set: str = "top", seed: int = 0):
             dataset.extend(d["rgb"], d["mask"], d["poses"], Intrinsics(*d["intr"].tolist()))
             return NerfEnsemble.load(model), dataset, float(d["fit_seconds"])
     t0 = time.perf_counter()
-    run = fit_object(name, kind=view_set, seed=seed, n_validation=4)
+    run = fit_object(name, view_set=view_set, seed=seed, n_validation=4)
     fit_s = time.perf_counter() - t0
     run.renderer.close()
     cache.mkdir(parents=True, exist_ok=True)

@@ -40,8 +40,9 @@ PRESETS = {"full": RecoveryConfig, "loop": RecoveryConfig.loop}
 
 
 def _fit(name: str, view_set: str, steps: int, seed: int = 0):
-    run = fit_object(name, kind=view_set, n_views=20, res=32, members=5, steps=steps, seed=seed, progress=False,
-                     n_validation=1, config=FitConfig(batch_rays=2048, n_samples=32, lr_decay_steps=400))
+    run = fit_object(name, view_set=view_set, n_views=20, image_size=32, members=5, steps=steps, seed=seed,
+                     progress=False, n_validation=1,
+                     config=FitConfig(batch_rays=2048, n_samples=32, lr_decay_steps=400))
     run.renderer.close()
     return run
 

@@ -13,7 +13,7 @@ from actnerf_lite import geometry as geo
 from actnerf_lite.cameras import Intrinsics
 from actnerf_lite.configs import RecoveryConfig
 from actnerf_lite.experiments import LOOSE, TIGHT, recovery_cameras, render_captures
-from actnerf_lite.pose_recovery import PoseLoss, mean_field, pose_from_x, prepare_captures, reacquire, x_from_pose
+from actnerf_lite.pose_recovery import PoseLoss, pose_from_x, prepare_captures, reacquire, x_from_pose
 from actnerf_lite.views import GroundTruthRenderer
 
 AXIS = np.array([0.2, 0.3, 1.0]) / np.linalg.norm([0.2, 0.3, 1.0])
@@ -98,7 +98,7 @@ def test_single_image_uses_the_first_capture_only(problem):
 def test_true_pose_scores_better_than_nominal(problem):
     run, intr, T_nom, T_true, caps = problem
     images, wintr = prepare_captures(caps, intr, 64, max_pixels=256)
-    f = PoseLoss(mean_field(run.ensemble), images, wintr, T_nom)
+    f = PoseLoss(run.ensemble.mean_field(), images, wintr, T_nom)
     assert f.pose_loss(T_true) < f.pose_loss(T_nom)
 
 

@@ -15,7 +15,7 @@ INTR = Intrinsics(12, 12, 45.0)
 
 @pytest.fixture(scope="module")
 def run():
-    return fit_object("rubiks", kind="top", n_views=6, res=16, members=3, steps=40,
+    return fit_object("rubiks", view_set="top", n_views=6, image_size=16, members=3, steps=40,
                       n_validation=4, progress=False)
 
 

@@ -12,7 +12,7 @@ import time
 
 import numpy as np
 
-from actnerf_lite.configs import MEASURES, REFINEMENTS, PlannerConfig, default_text
+from actnerf_lite.configs import MEASURES, REFINEMENTS, FitConfig, PlannerConfig, default_text
 
 HELP = "fit an ensemble on training views and choose the next-best action (move or flip) once"
 
@@ -22,7 +22,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--view-set", default="top", choices=["top", "hemisphere", "sphere"],
                    help="where the training cameras are (default: top, the bottom never seen)")
     p.add_argument("--views", type=int, default=None, help="number of training views (default 30, fast 12)")
-    p.add_argument("--steps", type=int, default=None, help="training steps (default: the fit's budget)")
+    p.add_argument("--steps", type=int, default=None, help=f"training steps ({default_text(FitConfig, 'steps')})")
     p.add_argument("--flip", action=argparse.BooleanOptionalAction, default=PlannerConfig.allow_flip,
                    help="search the Flip branch when a grasp passes the threshold "
                         f"(default {'--flip' if PlannerConfig.allow_flip else '--no-flip'})")
@@ -75,7 +75,7 @@ def run(args: argparse.Namespace) -> dict:
         torch.set_num_threads(args.threads)
     cfg = pl.check_config(planner_config(args))
     t0 = time.perf_counter()
-    fit = fit_object(args.object, kind=args.view_set, n_views=args.views, steps=args.steps,
+    fit = fit_object(args.object, view_set=args.view_set, n_views=args.views, steps=args.steps,
                      seed=args.seed, n_validation=4, progress=not args.json)
     fit.renderer.close()
     fit_s = time.perf_counter() - t0
