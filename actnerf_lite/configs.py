@@ -107,8 +107,8 @@ class GraspConfig:
     patch_rays: int = 7  # rays per side of a finger patch
     max_checks: int = 8  # feasibility checks (flip plans) before giving up
     # torch threads while rendering (None: torch's own choice). One thread no longer pays since
-    # passive OpenMP waiting: 5.5 s vs 6.2 s per grasp check with 2, medians of 3 alternating in one
-    # run at load 7 (within the spread of a shared machine); 2 threads win on a quiet one.
+    # passive OpenMP waiting (one run each, alternating, medians): 0.71 s vs 0.72 s per grasp check
+    # with 2 threads at load 2.9, 5.5 s vs 6.2 s at load 7.
     threads: int | None = None
 
 
@@ -131,10 +131,11 @@ class RecoveryConfig:
     polish_pixels: int = 512  # ... by the referee loss that ranks the runs and by the polish (0: all)
     n_samples: int = 32  # samples per ray
     model: str = "mean-field"  # "mean-field" (one member) or "ensemble" (mean of the members)
-    # torch threads while optimising (None: torch's own choice). One thread no longer pays since
-    # passive OpenMP waiting: 21.8 s vs 22.9 s with 2 for the loop preset, medians of 3 alternating
-    # in one run at load 7-8 (the old 10x gap came from spinning OpenMP threads).
-    threads: int | None = None
+    # torch threads while optimising (None: torch's own choice). The renders are small (512-2048
+    # rays), and one thread still wins a little since passive OpenMP waiting (one run each,
+    # alternating, medians): loop preset 1.38 s vs 1.54 s with 2 threads at load 2.9, 21.8 s vs
+    # 22.9 s at load 7-8 (the old 10x gap came from spinning OpenMP threads).
+    threads: int | None = 1
     seed: int = 0  # perturbed starts and pixel subsets
     # Recovery.ok when the best loss per image is at most this (SSD per pixel and channel): a check
     # against gross failures (the captures match no pose of the model), not of precision; recoveries
@@ -145,8 +146,8 @@ class RecoveryConfig:
     def loop(cls) -> "RecoveryConfig":
         """The active-learning loop's preset: Powell from the nominal pose and one perturbed start,
         then the Adam polish. Measured by ``benchmarks/bench_pose_recovery.py`` on 6 post-flip
-        cases of the Cheez-It box (4 captures, load 4-6 on 2 cores): 5.2 s mean (7.5 s max) against
-        28.1 s for the full protocol, tight 6/6 and loose 6/6 for both."""
+        cases of the Cheez-It box (4 captures, 2 cores at load 1.5-2.5): 1.3 s mean (1.4 s max)
+        against 8.7 s for the full protocol, tight 6/6 and loose 6/6 for both."""
         return cls(optimisers=("powell",), n_starts=1, max_evals=fast_or(100, 40), polish_steps=fast_or(30, 20))
 
 
