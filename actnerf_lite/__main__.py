@@ -21,6 +21,7 @@ COMMANDS = {
     "workcell": "workcell",
     "plan": "plan",
     "reproduce": "reproduce",
+    "teach": "teach",
 }
 
 
