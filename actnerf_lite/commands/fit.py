@@ -85,25 +85,33 @@ def run(args: argparse.Namespace) -> dict:
 
 
 def _save_picture(fit, var: np.ndarray, path: Path) -> None:
-    """Ground truth, ensemble mean and variance for 8 validation views, top to bottom."""
+    """Ground truth, ensemble mean and variance for 8 validation views, top to bottom; the variance
+    row shares one colour scale, its 99th percentile (the maximum would leave it nearly black)."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
+    from actnerf_lite.teach.figures import PERCENTILE, heatmap, robust_max
+
     idx = np.linspace(0, len(fit.validation) - 1, 8).astype(int)
     mean = fit.ensemble.render(fit.validation.poses[idx], fit.intr).mean_rgb.cpu().numpy()
-    fig, ax = plt.subplots(3, 8, figsize=(12, 4.8))
+    vmax = robust_max(var[idx])
+    fig, ax = plt.subplots(3, 8, figsize=(13, 5.2), layout="constrained")
     for j, i in enumerate(idx):
         ax[0, j].imshow(fit.validation.rgb[i])
         ax[1, j].imshow(np.clip(mean[j], 0, 1))
-        ax[2, j].imshow(var[i], cmap="inferno", vmin=0, vmax=max(var.max(), 1e-6))
+        art = heatmap(ax[2, j], var[i], vmax=vmax, colorbar=False)
         p = fit.validation.poses[i, :3, 3]
-        ax[0, j].set_title(f"elev {np.degrees(np.arcsin(p[2] / np.linalg.norm(p))):.0f}°", fontsize=8)
+        ax[0, j].set_title(f"elevation {np.degrees(np.arcsin(p[2] / np.linalg.norm(p))):.0f}°", fontsize=8)
     for a in ax.ravel():
-        a.axis("off")
+        a.set_xticks([])
+        a.set_yticks([])
     for r, name in enumerate(["truth", "ensemble mean", "RGB variance"]):
-        ax[r, 0].text(-0.1, 0.5, name, transform=ax[r, 0].transAxes, ha="right", va="center", fontsize=9)
-    fig.tight_layout()
+        ax[r, 0].set_ylabel(name, fontsize=9)
+    fig.colorbar(art, ax=ax[2, :], shrink=0.9, pad=0.01,
+                 label=f"RGB variance, eq. (3)\n(top: {PERCENTILE:.0f}th percentile)")
+    fig.suptitle(f"{fit.obj.name}: validation views from above (left) to below (right), "
+                 f"{len(fit.dataset)} training views", fontsize=10)
     fig.savefig(path, dpi=100)
     plt.close(fig)
