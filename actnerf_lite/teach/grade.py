@@ -49,9 +49,9 @@ class CellError:
 
 
 def exercises_start(nb) -> int:
-    """Index of the ``## Exercises`` heading cell (ValueError when the notebook has none)."""
+    """Index of the markdown cell with the ``## Exercises`` heading (ValueError when there is none)."""
     for i, cell in enumerate(nb.cells):
-        if cell.cell_type == "markdown" and cell.source.lstrip().startswith(EXERCISES_HEADING):
+        if cell.cell_type == "markdown" and any(line.strip() == EXERCISES_HEADING for line in cell.source.splitlines()):
             return i
     raise ValueError(f"the notebook has no '{EXERCISES_HEADING}' section")
 
