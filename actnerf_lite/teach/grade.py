@@ -148,7 +148,7 @@ def check_folder(folder: str | Path, fast: bool = False, timeout: int = 1800, ex
         if report is not None:
             for s in found:
                 note = f"  {s.message.splitlines()[0][:160]}" if s.message else ""
-                report(f"{s.notebook:32s} {s.exercise:22s} {s.status:9s}{note}")
+                report(f"{s.notebook:32s} {s.exercise:22s} {s.status:9s}{note}".rstrip())
             for e in others:
                 report(f"{p.stem:32s} {'(cell ' + str(e.index) + ')':22s} {'failed':9s}  {e.ename}: {e.evalue[:120]}")
         scores.extend(found)
