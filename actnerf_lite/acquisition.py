@@ -47,30 +47,18 @@ def offered_flip(state: pl.RobotState, flip_axis: str = "x") -> np.ndarray | Non
 def candidate_poses(model, dataset, state: pl.RobotState, score_intr: Intrinsics, rng: np.random.Generator,
                     config: AcquisitionConfig, T_world_obj: np.ndarray | None = None,
                     ) -> tuple[np.ndarray, np.ndarray, dict[str, int]]:
-    """Reachable, in-frame shell candidates: camera-to-world (S, 4, 4), the same poses in the frame
-    of the object at ``T_world_obj`` (default: the believed pose; after a flip: the post-flip
-    pose), and counts (sampled, reachable, in_frame).
+    """Reachable, in-frame shell candidates around the object at ``T_world_obj`` (default: the
+    believed pose; after a flip: the post-flip pose; :func:`actnerf_lite.planning.usable_candidates`):
+    camera-to-world (S, 4, 4), the same poses in that object's frame, and counts (sampled,
+    reachable, in_frame).
 
     Raises:
         ValueError: empty dataset, or no candidate reachable and in frame.
     """
     T_world_obj = state.T_world_obj if T_world_obj is None else check_finite_pose(T_world_obj, "T_world_obj")
-    r0 = pl.shell_radius(dataset)
-    T = pl.sample_candidates(state, r0, config.n_candidates, rng, config.shell)
-    counts = {"sampled": len(T)}
-    ok = state.check_reachable(T)
-    counts["reachable"] = int(ok.sum())
-    if not ok.any():
-        raise ValueError(f"none of the {len(T)} candidate poses (shell {config.shell[0] * r0:.2f}-"
-                         f"{config.shell[1] * r0:.2f} m around the object) is reachable by any arm")
-    T = T[ok]
-    T_obj = invert(T_world_obj)[None] @ T
-    keep = pl.in_frame(T_obj, pl.object_points(model), score_intr, config.border_margin)
-    counts["in_frame"] = int(keep.sum())
-    if not keep.any():
-        raise ValueError(f"all {len(T)} reachable candidates put the object at the image border: "
-                         "pass a smaller border_margin or a wider shell")
-    return T[keep], T_obj[keep], counts
+    T, counts = pl.usable_candidates(state, T_world_obj, pl.shell_radius(dataset), config.n_candidates, rng,
+                                     config.shell, pl.object_points(model), score_intr, config.border_margin)
+    return T, invert(T_world_obj)[None] @ T, counts
 
 
 def ranked_action(state: pl.RobotState, T_world: np.ndarray, T_obj: np.ndarray, scores: np.ndarray,

@@ -552,27 +552,39 @@ def _first_verified(state: RobotState, poses: np.ndarray, losses: np.ndarray, br
                      "reachability check (the reachability map and IK disagree on all of them)")
 
 
-def search_branch(ensemble, state: RobotState, name: str, T_world_obj: np.ndarray, extra_cost: float,
-                  cfg: PlannerConfig, score_intr: Intrinsics, norm: float, r0: float, rng: np.random.Generator,
-                  points_obj: np.ndarray) -> BranchResult:
-    """One branch with the object at ``T_world_obj``: sample the shell around its centre, keep the
-    reachable, in-frame candidates and :func:`plan_branch` them. Raises ``ValueError`` when no
-    candidate survives."""
-    objective = BranchObjective(ensemble, state, score_intr, norm, T_world_obj, extra_cost, cfg)
-    T_world = sample_candidates(state, r0, cfg.n_candidates, rng, cfg.shell, centre=objective.centre)
+def usable_candidates(state: RobotState, T_world_obj: np.ndarray, r0: float, n: int, rng: np.random.Generator,
+                      shell: tuple[float, float], points_obj: np.ndarray, intr: Intrinsics,
+                      margin: float) -> tuple[np.ndarray, dict[str, int]]:
+    """The first level of the search (paper IV-B): ``n`` shell samples around the object at
+    ``T_world_obj`` (:func:`sample_candidates`), kept when some arm reaches them and when the
+    object's points stay ``margin`` off the image border (:func:`in_frame`). Returns the kept
+    camera-to-world poses (S, 4, 4) and the counts (sampled, reachable, in_frame). Raises
+    ``ValueError`` when none survives."""
+    T_world = sample_candidates(state, r0, n, rng, shell, centre=np.asarray(T_world_obj)[:3, 3])
     counts = {"sampled": len(T_world)}
     ok = state.check_reachable(T_world)
     counts["reachable"] = int(ok.sum())
     if not ok.any():
-        raise ValueError(f"none of the {len(T_world)} candidate poses (shell {cfg.shell[0] * r0:.2f}-"
-                         f"{cfg.shell[1] * r0:.2f} m around the object) is reachable by any arm")
+        raise ValueError(f"none of the {len(T_world)} candidate poses (shell {shell[0] * r0:.2f}-"
+                         f"{shell[1] * r0:.2f} m around the object) is reachable by any arm")
     T_world = T_world[ok]
-    keep = in_frame(objective.obj_poses(T_world), points_obj, score_intr, cfg.border_margin)
+    keep = in_frame(invert(T_world_obj)[None] @ T_world, points_obj, intr, margin)
     counts["in_frame"] = int(keep.sum())
     if not keep.any():
         raise ValueError(f"all {len(T_world)} reachable candidates put the object at the image border "
                          "(shell too small for the object?): pass a larger r0 or a smaller border_margin")
-    return plan_branch(objective, name, T_world[keep], counts, points_obj, r0)
+    return T_world[keep], counts
+
+
+def search_branch(ensemble, state: RobotState, name: str, T_world_obj: np.ndarray, extra_cost: float,
+                  cfg: PlannerConfig, score_intr: Intrinsics, norm: float, r0: float, rng: np.random.Generator,
+                  points_obj: np.ndarray) -> BranchResult:
+    """One branch with the object at ``T_world_obj``: its :func:`usable_candidates`, then
+    :func:`plan_branch`. Raises ``ValueError`` when no candidate survives."""
+    objective = BranchObjective(ensemble, state, score_intr, norm, T_world_obj, extra_cost, cfg)
+    T_world, counts = usable_candidates(state, T_world_obj, r0, cfg.n_candidates, rng, cfg.shell, points_obj,
+                                        score_intr, cfg.border_margin)
+    return plan_branch(objective, name, T_world, counts, points_obj, r0)
 
 
 def check_config(cfg: PlannerConfig) -> PlannerConfig:
