@@ -22,6 +22,7 @@ COMMANDS = {
     "workcell": "workcell",
     "plan": "plan",
     "reproduce": "reproduce",
+    "teach": "teach",
 }
 
 

@@ -51,8 +51,9 @@ class FitConfig:
     batch_rays: int = 4096
     n_samples: int = 64  # samples per ray inside the cube
     lr: float = 0.1
-    lr_decay_steps: int = 2000  # lr halves every this many steps
+    lr_decay_steps: int = 2000  # lr halves every this many steps (counted over all fits)
     mask_weight: float = 0.1  # opacity vs mask (segmented images)
+    carve_votes: int = 2  # views that must see a cell as background before it is carved empty
     warmup_steps: int = 30  # steps after each space carving before the occupancy follows the density
     occupancy_every: int = 16  # refresh the occupancy grid every this many steps
 
@@ -82,6 +83,10 @@ class PlannerConfig:
     border_margin: float = 0.04  # share of the image width kept free around the object
     refine: str = "pattern"  # one of REFINEMENTS
     refine_iters: int = field(default_factory=lambda: fast_or(6, 2))  # pattern-search iterations
+    # from iteration refine_keep_after on, only the refine_keep best candidates go on refining
+    # (3 after 2: 40 % faster decisions, the same chosen loss on 6 of 6 seeds; bench_planner.py)
+    refine_keep: int = 3
+    refine_keep_after: int = 2
     grad_steps: int = 60  # gradient refinement (the authors' Adam): at most this many steps,
     grad_patience: int = 12  # stop after this many without improvement
     grad_lr: float = 3e-3
@@ -101,7 +106,10 @@ class GraspConfig:
     n_heights: int = 9  # candidate heights within +-0.2 x the object's height
     patch_rays: int = 7  # rays per side of a finger patch
     max_checks: int = 8  # feasibility checks (flip plans) before giving up
-    threads: int | None = None  # torch threads while rendering (None: torch's own choice)
+    # torch threads while rendering (None: torch's own choice). One thread no longer pays since
+    # passive OpenMP waiting (one run each, alternating, medians): 0.71 s vs 0.72 s per grasp check
+    # with 2 threads at load 2.9, 5.5 s vs 6.2 s at load 7.
+    threads: int | None = None
 
 
 @dataclass
@@ -115,25 +123,32 @@ class RecoveryConfig:
     multi: bool = True  # all captures (True) or the first one only
     max_evals: int = field(default_factory=lambda: fast_or(150, 60))  # loss evaluations per scipy run
     adam_steps: int = field(default_factory=lambda: fast_or(100, 30))  # the "adam" run (from nominal)
-    polish_steps: int = field(default_factory=lambda: fast_or(60, 20))  # Adam from the best run; 0: off
+    polish_steps: int = field(default_factory=lambda: fast_or(40, 20))  # Adam from the best run; 0: off
     adam_lr: float = 0.1  # Adam's step from the nominal pose, in search units (1 cm, 5 deg)
     polish_lr: float = 0.05  # ... and in the polish
     work_image_size: int = 64  # px, captures are block-averaged to at most this
     max_pixels: int = 256  # seeded subset of each capture's crop used by the searches (0: all)
-    polish_pixels: int = 1024  # ... by the referee loss that ranks the runs and by the polish (0: all)
+    polish_pixels: int = 512  # ... by the referee loss that ranks the runs and by the polish (0: all)
     n_samples: int = 32  # samples per ray
     model: str = "mean-field"  # "mean-field" (one member) or "ensemble" (mean of the members)
-    threads: int | None = None  # torch threads while optimising (None: torch's own choice)
+    # torch threads while optimising (None: torch's own choice). The renders are small (512-2048
+    # rays), and one thread still wins a little since passive OpenMP waiting (one run each,
+    # alternating, medians): loop preset 1.38 s vs 1.54 s with 2 threads at load 2.9, 21.8 s vs
+    # 22.9 s at load 7-8 (the old 10x gap came from spinning OpenMP threads).
+    threads: int | None = 1
     seed: int = 0  # perturbed starts and pixel subsets
-    # Recovery.ok when the best loss per image is at most this (SSD per pixel and channel)
-    max_loss: float = 0.02
+    # Recovery.ok when the best loss per image is at most this (SSD per pixel and channel): a check
+    # against gross failures (the captures match no pose of the model), not of precision; recoveries
+    # within the tight bound measured 0.012-0.032 on small fast-mode models
+    max_loss: float = 0.05
 
     @classmethod
     def loop(cls) -> "RecoveryConfig":
         """The active-learning loop's preset: Powell from the nominal pose and one perturbed start,
-        then the Adam polish (see ``benchmarks/bench_pose_recovery.py`` for its measured success
-        beside the full protocol)."""
-        return cls(optimisers=("powell",), n_starts=1, max_evals=fast_or(100, 40))
+        then the Adam polish. Measured by ``benchmarks/bench_pose_recovery.py`` on 6 post-flip
+        cases of the Cheez-It box (4 captures, 2 cores at load 1.5-2.5): 1.3 s mean (1.4 s max)
+        against 8.7 s for the full protocol, tight 6/6 and loose 6/6 for both."""
+        return cls(optimisers=("powell",), n_starts=1, max_evals=fast_or(100, 40), polish_steps=fast_or(30, 20))
 
 
 @dataclass
@@ -143,8 +158,50 @@ class Table3Config:
 
     n_cases: int = field(default_factory=lambda: fast_or(30, 3))  # post-flip cases per object
     seed: int = 0  # the fits (seed + object index), the cases and the recoveries
+    fit_steps: int = field(default_factory=lambda: FitConfig().steps)  # training steps of each object's model
     recovery: RecoveryConfig = field(default_factory=lambda: RecoveryConfig(
         optimisers=("nelder-mead", "cobyla", "powell", "adam")))  # every row of the table
+
+
+@dataclass
+class ActiveNeRFConfig:
+    """The ActiveNeRF learner (Pan et al., ECCV 2022): one voxel-grid field with a variance head.
+
+    The optimisation settings match :class:`FitConfig` so that ActiveNeRF and the ensemble differ
+    only in the model and the loss; ``beta_min`` and ``density_weight`` are ActiveNeRF's own.
+    """
+
+    resolution: int = field(default_factory=lambda: fast_or(64, 32))  # voxels per side
+    batch_rays: int = 4096
+    n_samples: int = 64  # samples per ray inside the cube
+    lr: float = 0.1
+    lr_decay_steps: int = 2000  # lr halves every this many steps
+    beta_min: float = 0.01  # floor of the per-sample variance beta^2 (ActiveNeRF's beta_min)
+    beta_init: float = 0.0  # initial variance logit everywhere: beta^2 = softplus(0) + 0.01 = 0.70
+    density_weight: float = 0.01  # weight of the mean-density term (ActiveNeRF's w)
+    # "stable": each ray's loss weighted by its (detached) variance, the weights detached in it;
+    # "activenerf": the loss as ActiveNeRF's code has it (see actnerf_lite.activenerf)
+    loss: str = "stable"
+    # opacity vs mask, as the ensemble trains on segmented views (0: ActiveNeRF's loss alone)
+    mask_weight: float = 0.1
+    warmup_steps: int = 30  # steps before the occupancy grid follows the learned density
+    occupancy_every: int = 16  # refresh the occupancy grid every this many steps
+
+
+@dataclass
+class AcquisitionConfig:
+    """How the model-based baselines (ActiveNeRF, FisherRF) score candidate views.
+
+    The candidates are those of the planner (:class:`PlannerConfig`: the same count, shell and
+    border margin), rendered small, as the planner scores them.
+    """
+
+    n_candidates: int = field(default_factory=lambda: fast_or(300, 64))
+    shell: tuple[float, float] = (0.8, 1.2)
+    border_margin: float = 0.04  # share of the image width kept free around the object
+    image_size: int = field(default_factory=lambda: fast_or(20, 12))  # px per side of a candidate render
+    n_samples: int = field(default_factory=lambda: fast_or(32, 24))  # samples per ray
+    n_alternatives: int = 10  # fallback poses returned with the choice, best first
 
 
 @dataclass

@@ -7,16 +7,16 @@ and random-number state, which is what the active-learning loop does after each 
 a saved ensemble continues exactly as if it had never stopped.
 
 Empty-space skipping. Samples in cells that the occupancy grid marks empty are never evaluated.
-The grid starts as the space carving of every view (a cell is empty when a segmented view sees it
-as background) and, after ``warmup_steps``, follows the learned density (inside the carving) every
-``occupancy_every`` steps. When the dataset has grown since the last carving (new views, e.g. of
-the underside after a flip), the grid is reset to the carving of ALL views before training, so that
-space the density had emptied can be filled again by what the new views show.
+The grid starts as the space carving of every view (a cell is empty when ``carve_votes``
+segmented views see it as background) and, after ``warmup_steps``, follows the learned density,
+inside the carving, every ``occupancy_every`` steps. When the dataset has grown since the last
+carving (new views, e.g. of the underside after a flip), the grid is reset to the carving of ALL
+views before training, so that space the density had emptied can be filled again by what the new
+views show.
 """
 from __future__ import annotations
 
 import dataclasses
-import pickle
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -72,15 +72,15 @@ class EnsembleRender:
         return self.depth.var(0, unbiased=False)
 
 
-def carve_occupancy(points: torch.Tensor, dataset: ViewDataset, dilate_px: int = 2) -> torch.Tensor:
-    """Space carving: a point is empty if some segmented view sees it outside the object's mask.
-
-    Points outside every view, or seen only by unsegmented views, stay occupied. Returns (P,) bool.
+def carve_occupancy(points: torch.Tensor, dataset: ViewDataset, dilate_px: int = 2, min_votes: int = 1) -> torch.Tensor:
+    """Space carving: a point is empty when at least ``min_votes`` segmented views see it outside
+    the object's mask (dilated by ``dilate_px`` pixels); 2 votes keep one bad mask from carving the
+    object. Points seen by fewer views, or only by unsegmented views, stay occupied. (P,) bool.
     """
     from scipy.ndimage import binary_dilation
 
     pts = points.cpu().numpy().astype(float)
-    keep = np.ones(len(pts), dtype=bool)
+    votes = np.zeros(len(pts), dtype=int)
     for v in dataset.views:
         if not v.segmented:
             continue
@@ -90,10 +90,8 @@ def carve_occupancy(points: torch.Tensor, dataset: ViewDataset, dilate_px: int =
         w = np.floor(np.nan_to_num(uv[:, 1], nan=-1)).astype(int)
         ok &= (u >= 0) & (u < v.intr.width) & (w >= 0) & (w < v.intr.height)
         mask = binary_dilation(v.mask, iterations=dilate_px) if dilate_px else v.mask
-        outside = np.zeros(len(pts), dtype=bool)
-        outside[ok] = ~mask[w[ok], u[ok]]
-        keep &= ~outside
-    return torch.as_tensor(keep)
+        votes[ok] += ~mask[w[ok], u[ok]]
+    return torch.as_tensor(votes < min_votes)
 
 
 class NerfEnsemble:
@@ -141,7 +139,8 @@ class NerfEnsemble:
         """Reset the occupancy grid to the space carving of all of ``dataset``'s views; it follows
         the learned density again ``warmup_steps`` steps later (done by :meth:`fit` whenever the
         dataset has grown since the last reset)."""
-        self.carved = carve_occupancy(self.field.cell_centres(), dataset).to(self.device)
+        carved = carve_occupancy(self.field.cell_centres(), dataset, min_votes=self.config.carve_votes)
+        self.carved = carved.to(self.device)
         self.field.occupancy.copy_(self.carved)
         self.carved_views = len(dataset)
         self.steps_since_carve = 0
@@ -178,7 +177,7 @@ class NerfEnsemble:
                 break
             idx = torch.randint(0, n, (min(cfg.batch_rays, n),), device=self.device, generator=self.generator)
             out = render_rays(self.field, pool.origins[idx], pool.dirs[idx], self.half_size,
-                              cfg.n_samples, jitter=True, generator=self.generator)
+                              cfg.n_samples, jitter=True, generator=self.generator, with_weights=False)
             target = pool.rgb[idx]
             # each member's mean squared error, summed over members (members train independently)
             loss = ((out.rgb - target[None]) ** 2).sum(-1).mean(-1).sum()
@@ -321,7 +320,7 @@ class NerfEnsemble:
             raise FileNotFoundError(f"no saved ensemble at {path}")
         try:
             state = torch.load(path, map_location="cpu", weights_only=True)
-        except (pickle.UnpicklingError, RuntimeError, EOFError, ValueError) as exc:
+        except Exception as exc:  # noqa: BLE001  (refused pickles, truncated or foreign files alike)
             raise ValueError(f"{path} is not a model saved by actnerf_lite (NerfEnsemble.save), so it was "
                              f"not loaded: {str(exc).splitlines()[0]}") from None
         if not isinstance(state, dict) or state.get("format") != STATE_FORMAT:

@@ -29,7 +29,7 @@ from actnerf_lite.cameras import Intrinsics
 from actnerf_lite.config import fast_or
 from actnerf_lite.configs import Table3Config
 from actnerf_lite.objects import OBJECT_NAMES
-from actnerf_lite.pose_recovery import reacquire, torch_threads
+from actnerf_lite.pose_recovery import reacquire
 from actnerf_lite.progress import track
 
 TIGHT = (2.0, 0.005)  # degrees, metres
@@ -110,12 +110,12 @@ def _row_result(rec, row: str) -> tuple[np.ndarray, float]:
 
 
 def table3(objects: tuple[str, ...] | None = None, config: Table3Config | None = None, out_dir: str | Path = ".",
-           progress: bool = True, fit_seconds: float | None = None) -> dict:
+           progress: bool = True) -> dict:
     """Reproduce Table III; writes ``table3.md`` and ``table3.csv`` to ``out_dir``.
 
     ``objects``: default all five (fast mode: cheezit); ``config``: cases per object, seed and the
-    recovery protocol (:class:`Table3Config`). Each object's model is fitted for 40 / 10 s (real /
-    fast) on ground-truth views over the whole sphere; captures are 64 px from 4 cameras.
+    recovery protocol and the training steps of each object's model (:class:`Table3Config`), fitted
+    on ground-truth views over the whole sphere; captures are 64 px from 4 cameras.
     """
     from actnerf_lite.training import fit_object
     from actnerf_lite.views import GroundTruthRenderer
@@ -132,18 +132,16 @@ def table3(objects: tuple[str, ...] | None = None, config: Table3Config | None =
         raise ValueError(f"Table III needs every optimiser: the recovery config runs {cfg.recovery.optimisers}, "
                          f"add {sorted(rows_needed - set(cfg.recovery.optimisers))}")
     seed = cfg.seed
-    fit_seconds = fit_seconds or fast_or(40.0, 10.0)
     t_start = time.perf_counter()
     hits = {(row, multi, b): 0 for row in TABLE_ROWS for multi in (False, True) for b in ("tight", "loose")}
     secs = {(row, multi): [] for row in TABLE_ROWS for multi in (False, True)}
     per_object: dict[str, dict] = {}
+    case_rows: list[dict] = []  # one per (case, single/multi): the combined result in detail
     total = 0
     for oi, name in enumerate(objects):
         k = OBJECT_NAMES.index(name)  # seeds follow the object, so split runs reproduce a full one
-        with torch_threads(1):
-            run = fit_object(name, kind="sphere", n_views=fast_or(24, 16), res=fast_or(64, 32),
-                             members=fast_or(5, 3), seconds=fit_seconds, seed=seed + k, n_validation=1,
-                             progress=False)
+        run = fit_object(name, view_set="sphere", n_views=fast_or(24, 16), image_size=fast_or(64, 32),
+                         members=fast_or(5, 3), steps=cfg.fit_steps, seed=seed + k, n_validation=1, progress=False)
         run.renderer.close()
         renderer = GroundTruthRenderer(run.obj, CAPTURE_INTR)
         cases = post_flip_cases(run.obj, cfg.n_cases, seed + 1000 * k)
@@ -160,6 +158,13 @@ def table3(objects: tuple[str, ...] | None = None, config: Table3Config | None =
                     hits[(row, multi, "loose")] += within(T, case.T_true, LOOSE)
                     if row == "combined" and multi:
                         ok_obj += within(T, case.T_true, TIGHT)
+                rot, trans = geo.pose_error(rec.T_world_obj, case.T_true)
+                case_rows.append({"object": name, "case": ci, "images": "multi" if multi else "single",
+                                  "start_rot_deg": case.error[0], "start_trans_mm": 1000 * case.error[1],
+                                  "rot_deg": rot, "trans_mm": 1000 * trans,
+                                  "tight": within(rec.T_world_obj, case.T_true, TIGHT),
+                                  "loose": within(rec.T_world_obj, case.T_true, LOOSE),
+                                  "loss_per_image": rec.loss_per_image, "ok": rec.ok, "seconds": rec.seconds})
         total += len(cases)
         per_object[name] = {"cases": len(cases), "combined_multi_tight_pct": 100.0 * ok_obj / len(cases),
                             "fit_steps": run.report.steps}
@@ -173,12 +178,13 @@ def table3(objects: tuple[str, ...] | None = None, config: Table3Config | None =
         if len(done) < len(objects):
             note += f" PARTIAL: {len(done)} of {len(objects)} objects done."
         paths = write_table(rows, Path(out_dir), "table3", note)
+        write_table(case_rows, Path(out_dir), "table3_cases", "Table III, every case: the combined result.")
     seconds = time.perf_counter() - t_start
     comb = next(r for r in rows if r["optimiser"] == "Combined" and r["images"] == "multi")
     return {"table": "table3", "objects": ",".join(objects), "cases": total,
             "combined_multi_tight_pct": comb["tight_pct"], "combined_multi_loose_pct": comb["loose_pct"],
             "seconds": seconds, "markdown": str(paths[0]), "csv": str(paths[1]), "rows": rows,
-            "per_object": per_object}
+            "per_object": per_object, "cases_csv": str(Path(out_dir) / "table3_cases.csv")}
 
 
 def _table3_rows(hits: dict, secs: dict, total: int) -> list[dict]:
@@ -216,7 +222,9 @@ def write_table(rows: list[dict], out_dir: Path, name: str, note: str = "") -> t
         w.writerows(rows)
 
     def fmt(v):
-        return f"{v:.1f}" if isinstance(v, float) else str(v)
+        if not isinstance(v, float):
+            return str(v)
+        return f"{v:.1f}" if abs(v) >= 1 or v == 0 or not np.isfinite(v) else f"{v:.3g}"
 
     lines = [f"# {name}", "", note, "", "| " + " | ".join(keys) + " |", "|" + "---|" * len(keys)]
     lines += ["| " + " | ".join(fmt(r[k]) for k in keys) + " |" for r in rows]

@@ -46,18 +46,19 @@ from actnerf_lite import geometry as geo
 from actnerf_lite.cameras import Intrinsics, rays_from_poses
 from actnerf_lite.configs import GraspConfig
 from actnerf_lite.pose_recovery import torch_threads
+from actnerf_lite.sim.arms import MAX_OPENING_M
+from actnerf_lite.sim.flip import MIN_GRASP_HEIGHT_M, PAD_DEPTH_M, FlipPlanner, Grasp
 
 #: Pruning rules of the authors' code.
 HEIGHT_TOL_FRAC = 0.1
 MAX_THETA_RAD = 0.7
 MIN_OPACITY = 0.4
 PATCH_HALF_M = 0.02
-#: The Panda opens 8 cm; the flip planner refuses grasps within 5 mm of that.
-MAX_WIDTH_M = 0.08 - 0.005
+#: The Panda opens 8 cm (``MAX_OPENING_M``); keep 5 mm of it free.
+MAX_WIDTH_M = MAX_OPENING_M - 0.005
 MIN_WIDTH_M = 0.01  # narrower contacts mean the patches did not find two faces
-#: Pad centre at least this far above the table (the flip planner's limit) and this deep in the face.
-MIN_GRASP_HEIGHT_M = 0.05
-PAD_DEPTH_M = 0.025
+#: The point cloud seen from cameras at z = 0 serves a reference height this close to 0.
+SAME_HEIGHT_M = 0.005
 _U_D_FLOOR_M = 1e-4  # keeps G_s finite for a perfectly agreeing ensemble
 
 
@@ -96,8 +97,6 @@ class GraspCandidate:
 
     def to_sim_grasp(self):
         """The workcell's :class:`actnerf_lite.sim.flip.Grasp` (score carried along)."""
-        from actnerf_lite.sim.flip import Grasp
-
         return Grasp(self.center.copy(), self.closing_axis.copy(), float(self.width),
                      float(self.score) if np.isfinite(self.score) else 0.0)
 
@@ -257,12 +256,18 @@ def measure_patches(ensemble, candidates: list[GraspCandidate], patch_half: floa
         cand.score = float(grasp_score(cand.theta, cand.u_d))
 
 
+def _height_ok(cand: GraspCandidate, height: float) -> bool:
+    """The height rule: within 0.1 x the object's height of the reference height."""
+    return abs(cand.height_offset) <= HEIGHT_TOL_FRAC * height + 1e-9
+
+
 def prune(candidates: list[GraspCandidate],
           height: float) -> tuple[list[GraspCandidate], list[tuple[GraspCandidate, str]]]:
-    """Split measured candidates into kept and pruned-with-reason (first failing rule)."""
+    """Split candidates into kept and pruned-with-reason (first failing rule; only the candidates
+    that pass the height rule need to be measured)."""
     kept, pruned = [], []
     for cand in candidates:
-        if abs(cand.height_offset) > HEIGHT_TOL_FRAC * height + 1e-9:
+        if not _height_ok(cand, height):
             reason = (f"height: {cand.height_offset * 100:+.1f} cm from the reference height "
                       f"(limit {HEIGHT_TOL_FRAC * height * 100:.1f} cm)")
         elif not cand.opacity >= MIN_OPACITY:
@@ -290,14 +295,7 @@ def workcell_check(workcell) -> Callable[[Any], Any]:
     """A feasibility test for :func:`best_grasp` / :func:`choose_feasible`: plans (without
     executing) the flip of a ``flip.Grasp`` at the workcell's believed object pose and returns the
     plan (``ok`` / ``reason``; when ok, ``T_world_obj_intended`` is the post-flip pose)."""
-    from actnerf_lite.sim.flip import FlipPlanner
-
-    planner = FlipPlanner(workcell)
-
-    def check(grasp):
-        return planner.plan(grasp)  # a FlipPlan: .ok, .reason
-
-    return check
+    return FlipPlanner(workcell).plan
 
 
 def choose_feasible(result: GraspResult, feasible: Callable[[Any], Any], max_checks: int | None = None) -> GraspResult:
@@ -344,14 +342,18 @@ def best_grasp(ensemble, config: GraspConfig | None = None, obj_height: float | 
             raise ValueError(f"GraspConfig.{name} must be >= 1, got {getattr(cfg, name)}")
     intr = Intrinsics(cfg.image_size, cfg.image_size, 45.0)
     with torch_threads(cfg.threads):
+        cloud = None
         if obj_height is None:
-            mid, height = model_point_cloud(ensemble, 0.0, intr, cfg.n_views).height_estimate()
+            cloud = model_point_cloud(ensemble, 0.0, intr, cfg.n_views)
+            mid, height = cloud.height_estimate()
         else:
             mid, height = 0.0, float(obj_height)
         z_ref = reference_height(mid, height)
-        cloud = model_point_cloud(ensemble, z_ref, intr, cfg.n_views)
+        if cloud is None or abs(z_ref) > SAME_HEIGHT_M:  # cameras at mid-height see the sides best
+            cloud = model_point_cloud(ensemble, z_ref, intr, cfg.n_views)
         cands = generate_candidates(cloud, z_ref, height, cfg.n_angles, cfg.n_heights)
-        measure_patches(ensemble, cands, n_side=cfg.patch_rays)
+        # the height rule needs no render: measure only the candidates it keeps
+        measure_patches(ensemble, [c for c in cands if _height_ok(c, height)], n_side=cfg.patch_rays)
     kept, pruned = prune(cands, height)
     counts: dict[str, int] = {}
     for _, why in pruned:

@@ -53,13 +53,11 @@ from actnerf_lite.geometry import (
 )
 from actnerf_lite.lie import pose_increment
 
-__all__ = ["ALPHA_1", "ALPHA_2", "MIN_SHELL_RADIUS", "Action", "BranchResult", "PlannerConfig", "RobotState",
-           "in_frame", "move_cost", "move_costs", "next_action", "object_points", "sample_candidates",
-           "search_branch", "shell_radius"]
-
 #: Eq. (8) weights as in the authors' code: Gamma = 0.5 (q_dist + 7 t_dist) / 8.
 ALPHA_1: float = 0.0625
 ALPHA_2: float = 0.4375
+#: alpha_3, the cost of a Flip, as :class:`PlannerConfig` states it (for policies without a config).
+FLIP_COST: float = PlannerConfig.flip_cost
 #: Smallest shell radius r0 (metres).
 MIN_SHELL_RADIUS: float = 0.35
 
@@ -208,8 +206,8 @@ class Action:
     pose the arm moves to; ``below_centre``: the camera is below the object's centre in that frame
     (it sees what top views never see). ``T_world_obj_after``: the believed object pose after a
     flip (None for a move). ``alternatives_obj`` (K, 4, 4): fallback camera poses in the same frame
-    as ``T_obj_cam``, best first (the loop tries them when the chosen pose turns out unreachable);
-    ``alternatives_world`` the same poses in the world.
+    as ``T_obj_cam``, best first (the loop tries them when the chosen pose turns out unreachable;
+    in the world they are ``T_world_obj_after`` (or, for a move, the believed pose) times them).
     """
 
     kind: str
@@ -227,7 +225,6 @@ class Action:
     r0: float = float("nan")
     T_world_obj_after: np.ndarray | None = None
     alternatives_obj: np.ndarray = field(default_factory=lambda: np.zeros((0, 4, 4)))
-    alternatives_world: np.ndarray = field(default_factory=lambda: np.zeros((0, 4, 4)))
     branches: dict[str, BranchResult] = field(default_factory=dict)
     notes: list[str] = field(default_factory=list)
 
@@ -389,7 +386,8 @@ def _lookat_poses(p: np.ndarray, centre: np.ndarray) -> np.ndarray:
 
 
 def refine_pattern(objective: BranchObjective, T_world: np.ndarray, start_losses: np.ndarray,
-                   points_obj: np.ndarray, r_bounds: tuple[float, float], iters: int,
+                   points_obj: np.ndarray, r_bounds: tuple[float, float], iters: int, keep: int | None = None,
+                   keep_after: int = 0,
                    steps: tuple[float, ...] = (np.radians(8.0), np.radians(8.0), 0.03, 0.01, 0.01),
                    ) -> tuple[np.ndarray, np.ndarray, list[list[float]]]:
     """Compass search from each start pose (B, 4, 4) on (azimuth, elevation, distance of the eye,
@@ -398,7 +396,9 @@ def refine_pattern(objective: BranchObjective, T_world: np.ndarray, start_losses
     Each iteration takes the 10 neighbours (+-step along each parameter) of every start, scores
     those that are reachable, in the shell ``r_bounds`` and keep the object off the image border
     in one batch; a start moves to its best neighbour if that lowers its loss, else halves its
-    steps. Returns the poses (B, 4, 4), their losses (B,) and per start the best loss after each
+    steps. From iteration ``keep_after`` on, only the ``keep`` starts with the lowest losses so far
+    go on (None: all): only the best can win, and the others' later steps rarely change the pick.
+    Returns the poses (B, 4, 4), their losses (B,) and per start the best loss after each
     iteration (the trace, beginning with ``start_losses``).
     """
     centre = objective.centre
@@ -409,8 +409,11 @@ def refine_pattern(objective: BranchObjective, T_world: np.ndarray, start_losses
     traces = [[float(x)] for x in best_L]
     step = np.tile(np.asarray(steps, float), (B, 1))
     eye = np.eye(5)
-    for _ in range(iters):
-        cand = p[:, None, :] + np.concatenate([eye, -eye])[None] * step[:, None, :]  # (B, 10, 5)
+    for it in range(iters):
+        active = np.arange(B)
+        if keep is not None and it >= keep_after:
+            active = np.argsort(best_L, kind="stable")[:keep]
+        cand = p[active, None, :] + np.concatenate([eye, -eye])[None] * step[active, None, :]  # (A, 10, 5)
         cand[..., 1] = np.clip(cand[..., 1], -np.radians(89.0), np.radians(89.0))
         cand[..., 2] = np.clip(cand[..., 2], *r_bounds)
         poses = _lookat_poses(cand.reshape(-1, 5), centre)
@@ -418,13 +421,14 @@ def refine_pattern(objective: BranchObjective, T_world: np.ndarray, start_losses
         L = np.full(len(poses), np.inf)
         if ok.any():  # render only the neighbours that could be chosen
             L[ok] = objective(poses[ok])[0]
-        L = L.reshape(B, 10)
+        L = L.reshape(len(active), 10)
         j = L.argmin(1)
-        for b in range(B):
-            if L[b, j[b]] < best_L[b] - 1e-12:
-                p[b], best_T[b], best_L[b] = cand[b, j[b]], poses[b * 10 + j[b]], L[b, j[b]]
+        for a, b in enumerate(active):
+            if L[a, j[a]] < best_L[b] - 1e-12:
+                p[b], best_T[b], best_L[b] = cand[a, j[a]], poses[a * 10 + j[a]], L[a, j[a]]
             else:
                 step[b] *= 0.5
+        for b in range(B):
             traces[b].append(float(best_L[b]))
     return best_T, best_L, traces
 
@@ -509,7 +513,7 @@ def plan_branch(objective: BranchObjective, name: str, T_world: np.ndarray, coun
                                                      cfg.grad_patience, cfg.grad_lr)
     elif cfg.refine == "pattern":
         refined, refined_L, traces = refine_pattern(objective, starts, L[diverse], points_obj, r_bounds,
-                                                    cfg.refine_iters)
+                                                    cfg.refine_iters, cfg.refine_keep, cfg.refine_keep_after)
     else:
         refined, refined_L, traces = starts, L[diverse], [[float(x)] for x in L[diverse]]
     # a refinement that did not help keeps its start
@@ -548,27 +552,39 @@ def _first_verified(state: RobotState, poses: np.ndarray, losses: np.ndarray, br
                      "reachability check (the reachability map and IK disagree on all of them)")
 
 
-def search_branch(ensemble, state: RobotState, name: str, T_world_obj: np.ndarray, extra_cost: float,
-                  cfg: PlannerConfig, score_intr: Intrinsics, norm: float, r0: float, rng: np.random.Generator,
-                  points_obj: np.ndarray) -> BranchResult:
-    """One branch with the object at ``T_world_obj``: sample the shell around its centre, keep the
-    reachable, in-frame candidates and :func:`plan_branch` them. Raises ``ValueError`` when no
-    candidate survives."""
-    objective = BranchObjective(ensemble, state, score_intr, norm, T_world_obj, extra_cost, cfg)
-    T_world = sample_candidates(state, r0, cfg.n_candidates, rng, cfg.shell, centre=objective.centre)
+def usable_candidates(state: RobotState, T_world_obj: np.ndarray, r0: float, n: int, rng: np.random.Generator,
+                      shell: tuple[float, float], points_obj: np.ndarray, intr: Intrinsics,
+                      margin: float) -> tuple[np.ndarray, dict[str, int]]:
+    """The first level of the search (paper IV-B): ``n`` shell samples around the object at
+    ``T_world_obj`` (:func:`sample_candidates`), kept when some arm reaches them and when the
+    object's points stay ``margin`` off the image border (:func:`in_frame`). Returns the kept
+    camera-to-world poses (S, 4, 4) and the counts (sampled, reachable, in_frame). Raises
+    ``ValueError`` when none survives."""
+    T_world = sample_candidates(state, r0, n, rng, shell, centre=np.asarray(T_world_obj)[:3, 3])
     counts = {"sampled": len(T_world)}
     ok = state.check_reachable(T_world)
     counts["reachable"] = int(ok.sum())
     if not ok.any():
-        raise ValueError(f"none of the {len(T_world)} candidate poses (shell {cfg.shell[0] * r0:.2f}-"
-                         f"{cfg.shell[1] * r0:.2f} m around the object) is reachable by any arm")
+        raise ValueError(f"none of the {len(T_world)} candidate poses (shell {shell[0] * r0:.2f}-"
+                         f"{shell[1] * r0:.2f} m around the object) is reachable by any arm")
     T_world = T_world[ok]
-    keep = in_frame(objective.obj_poses(T_world), points_obj, score_intr, cfg.border_margin)
+    keep = in_frame(invert(T_world_obj)[None] @ T_world, points_obj, intr, margin)
     counts["in_frame"] = int(keep.sum())
     if not keep.any():
         raise ValueError(f"all {len(T_world)} reachable candidates put the object at the image border "
                          "(shell too small for the object?): pass a larger r0 or a smaller border_margin")
-    return plan_branch(objective, name, T_world[keep], counts, points_obj, r0)
+    return T_world[keep], counts
+
+
+def search_branch(ensemble, state: RobotState, name: str, T_world_obj: np.ndarray, extra_cost: float,
+                  cfg: PlannerConfig, score_intr: Intrinsics, norm: float, r0: float, rng: np.random.Generator,
+                  points_obj: np.ndarray) -> BranchResult:
+    """One branch with the object at ``T_world_obj``: its :func:`usable_candidates`, then
+    :func:`plan_branch`. Raises ``ValueError`` when no candidate survives."""
+    objective = BranchObjective(ensemble, state, score_intr, norm, T_world_obj, extra_cost, cfg)
+    T_world, counts = usable_candidates(state, T_world_obj, r0, cfg.n_candidates, rng, cfg.shell, points_obj,
+                                        score_intr, cfg.border_margin)
+    return plan_branch(objective, name, T_world, counts, points_obj, r0)
 
 
 def check_config(cfg: PlannerConfig) -> PlannerConfig:
@@ -578,7 +594,7 @@ def check_config(cfg: PlannerConfig) -> PlannerConfig:
         raise ValueError(f"unknown refinement {cfg.refine!r}: use {', '.join(map(repr, REFINEMENTS))}")
     if cfg.refine == "gradient" and cfg.measure != "rgb":
         raise ValueError("gradient refinement differentiates the RGB variance only: use refine='pattern'")
-    for name in ("n_candidates", "k", "score_image_size", "score_samples", "norm_poses"):
+    for name in ("n_candidates", "k", "score_image_size", "score_samples", "norm_poses", "refine_keep"):
         if getattr(cfg, name) < 1:
             raise ValueError(f"PlannerConfig.{name} must be >= 1, got {getattr(cfg, name)}")
     if not (0 < cfg.shell[0] <= cfg.shell[1]):
@@ -635,5 +651,4 @@ def next_action(ensemble, state: RobotState, intr: Intrinsics | None = None, con
                   U=best.U, Gamma=best.Gamma, L=best.L, below_centre=bool(best.T_obj_cam[2, 3] < 0.0),
                   counts=best.counts, seconds=time.perf_counter() - t0, lam=cfg.lam, normaliser=norm, r0=r0,
                   T_world_obj_after=best.T_world_obj.copy() if best.name == "flip" else None,
-                  alternatives_obj=best.alternatives_obj, alternatives_world=best.alternatives_world,
-                  branches=branches, notes=notes)
+                  alternatives_obj=best.alternatives_obj, branches=branches, notes=notes)

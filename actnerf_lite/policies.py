@@ -61,7 +61,7 @@ class _Baseline:
     """Shared parts of the model-free baselines: shell samples, reachability, the flip when offered."""
 
     n_samples: int = 500
-    flip_cost: float = PlannerConfig.flip_cost  # alpha_3, for the action's Gamma
+    flip_cost: float = pl.FLIP_COST  # alpha_3, for the action's Gamma
     shell: tuple[float, float] = PlannerConfig.shell
 
     def _object_pose(self, state: pl.RobotState) -> tuple[np.ndarray, bool]:
@@ -88,8 +88,7 @@ class _Baseline:
         return pl.Action(kind="flip" if flip else "move", arm=arm, T_obj_cam=T_obj[0], T_world_cam=T_world[0],
                          U=float("nan"), Gamma=gamma, L=float("nan"), below_centre=bool(T_obj[0, 2, 3] < 0),
                          counts=counts, seconds=time.perf_counter() - t0,
-                         T_world_obj_after=T_world_obj.copy() if flip else None,
-                         alternatives_obj=T_obj[1:], alternatives_world=T_world[1:])
+                         T_world_obj_after=T_world_obj.copy() if flip else None, alternatives_obj=T_obj[1:])
 
 
 @dataclass

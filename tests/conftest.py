@@ -16,7 +16,7 @@ def rubiks_sphere():
     from actnerf_lite.training import fit_object
 
     with torch_threads(1):
-        run = fit_object("rubiks", kind="sphere", n_views=16, res=32, members=3, steps=120, progress=False,
+        run = fit_object("rubiks", view_set="sphere", n_views=16, image_size=32, members=3, steps=120, progress=False,
                          n_validation=1, config=FitConfig(batch_rays=2048, n_samples=32, lr_decay_steps=300))
     run.renderer.close()
     return run

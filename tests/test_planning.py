@@ -27,7 +27,7 @@ FLIP_POSE = geo.make_pose(Rotation.from_rotvec(np.pi * np.array([np.cos(np.pi / 
 
 @pytest.fixture(scope="module")
 def run():
-    return fit_object("rubiks", kind="top", n_views=6, res=16, members=3, steps=40,
+    return fit_object("rubiks", view_set="top", n_views=6, image_size=16, members=3, steps=40,
                       n_validation=4, progress=False)
 
 
@@ -46,6 +46,12 @@ def fake_state(reachable=above_table, flip_pose=None) -> pl.RobotState:
 
 def config(**kw) -> pl.PlannerConfig:
     return pl.PlannerConfig(**{**CFG, **kw})
+
+
+def fallbacks_world(a: pl.Action, state: pl.RobotState) -> np.ndarray:
+    """An action's fallbacks in the world: through the object pose after the action."""
+    T_after = a.T_world_obj_after if a.kind == "flip" else state.T_world_obj
+    return T_after[None] @ a.alternatives_obj
 
 
 def loss_by_hand(run, state, T_world_obj, T_world, norm, lam=1.0, extra=0.0, image_size=10, samples=16):
@@ -103,7 +109,7 @@ def test_planner_never_returns_an_unreachable_pose(run):
         a = pl.next_action(run.ensemble, fake_state(recording, FLIP_POSE), INTR, config(), seed=seed,
                            dataset=run.dataset)
         assert half(a.T_world_cam[None])[0], a.T_world_cam
-        assert len(a.alternatives_world) > 0 and half(a.alternatives_world).all()
+        assert len(a.alternatives_obj) > 0 and half(fallbacks_world(a, fake_state())).all()
         for b in a.branches.values():
             assert half(b.refined_world).all() and half(b.candidates_world).all()
         T_after = a.T_world_obj_after if a.kind == "flip" else fake_state().T_world_obj
@@ -185,20 +191,26 @@ def test_fallbacks_are_usable_and_best_first(run):
     state = fake_state()
     a = pl.next_action(run.ensemble, state, INTR, config(refine="none"), seed=2, dataset=run.dataset)
     b = a.branches["move"]
-    alt = a.alternatives_world
-    # every scored candidate except the chosen one, in the frame of T_obj_cam
-    assert alt.shape == (len(b.candidates_world) - 1, 4, 4) and a.alternatives_obj.shape == alt.shape
-    np.testing.assert_allclose(state.T_world_obj[None] @ a.alternatives_obj, alt, atol=1e-12)
+    alt = fallbacks_world(a, state)
+    # every scored candidate except the chosen one (each once), in the frame of T_obj_cam
+    assert alt.shape == (len(b.candidates_world) - 1, 4, 4)
+    assert not np.any(np.all(np.isclose(alt, a.T_world_cam[None]), axis=(1, 2)))
+    assert all(np.any(np.all(np.isclose(b.candidates_world, T[None]), axis=(1, 2))) for T in alt)
     assert above_table(alt).all()
     L = loss_by_hand(run, state, state.T_world_obj, alt, a.normaliser)
     assert np.all(L >= a.L - 1e-6)
     # the diverse candidates first (by loss), then the rest by loss
     k = len(b.diverse) - 1
     assert np.all(np.diff(L[:k]) >= -1e-6) and np.all(np.diff(L[k:]) >= -1e-6)
-    # a flip's fallbacks are in the flipped object's frame
+    # a flip's fallbacks are in the flipped object's frame: through FLIP_POSE they are the flip
+    # branch's candidates in the world
     f = pl.next_action(run.ensemble, fake_state(flip_pose=FLIP_POSE), INTR, config(flip_cost=-1e6), seed=2,
                        dataset=run.dataset)
-    np.testing.assert_allclose(FLIP_POSE[None] @ f.alternatives_obj, f.alternatives_world, atol=1e-12)
+    fb = f.branches["flip"]
+    alt_f = FLIP_POSE[None] @ f.alternatives_obj
+    assert above_table(alt_f).all()
+    assert all(np.any(np.all(np.isclose(np.concatenate([fb.candidates_world, fb.refined_world]), T[None], atol=1e-9),
+                             axis=(1, 2))) for T in alt_f)
 
 
 def test_exact_verification_picks_the_best_verified_pose(run):
@@ -208,7 +220,7 @@ def test_exact_verification_picks_the_best_verified_pose(run):
     state.verify = lambda T: not np.allclose(T, free.T_world_cam)  # the unverified best is rejected
     a = pl.next_action(run.ensemble, state, INTR, config(refine="none"), **kw)
     assert not np.allclose(a.T_world_cam, free.T_world_cam) and a.L >= free.L
-    assert not any(np.allclose(T, free.T_world_cam) for T in a.alternatives_world)  # nor a fallback
+    assert not any(np.allclose(T, free.T_world_cam) for T in fallbacks_world(a, state))  # nor a fallback
     state.verify = lambda T: False
     with pytest.raises(ValueError, match="exact reachability check"):
         pl.next_action(run.ensemble, state, INTR, config(refine="none"), **kw)
@@ -277,9 +289,8 @@ def test_policies_share_the_harness_and_respect_reachability(run):
     for policy in (OursPolicy(config(refine="none")), RandomPolicy(), FurthestPolicy(n_samples=64)):
         a = policy.choose(run.ensemble, run.dataset, state, INTR, rng)
         assert isinstance(a, pl.Action) and a.kind == "move", policy
-        assert above_table(a.T_world_cam[None])[0] and above_table(a.alternatives_world).all()
+        assert above_table(a.T_world_cam[None])[0] and above_table(fallbacks_world(a, state)).all()
         np.testing.assert_allclose(a.T_obj_cam, geo.invert(state.T_world_obj) @ a.T_world_cam, atol=1e-9)
-        np.testing.assert_allclose(state.T_world_obj[None] @ a.alternatives_obj, a.alternatives_world, atol=1e-12)
     # top-only training views: the furthest view is below the object's centre
     far = FurthestPolicy(n_samples=200).choose(run.ensemble, run.dataset, state, INTR, rng)
     assert far.T_obj_cam[2, 3] < run.dataset.poses[:, 2, 3].min()
