@@ -76,7 +76,7 @@ def save_replay(loop, path: str | Path, mesh=None, fps: float = 10.0) -> Path:
     data.qpos[:] = frames[0] if frames else wc.data.qpos
     mujoco.mj_kinematics(wc.model, data)
     cams, iters = _training_cameras(loop)
-    with SceneViewer(wc.model, data, camera=np.array([0.75, -0.85, 0.95])) as viewer:
+    with SceneViewer(wc.model, data, camera=np.array([0.95, -1.1, 1.2])) as viewer:
         if len(cams):
             viewer.show_frustums(cams, wc.intr, colors=iters.astype(float), scale=0.06)
         if mesh is not None and len(getattr(mesh, "faces", [])):
