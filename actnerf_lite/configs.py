@@ -58,6 +58,10 @@ class FitConfig:
     occupancy_every: int = 16  # refresh the occupancy grid every this many steps
 
 
+#: The view-selection policies (:func:`actnerf_lite.policies.make_policy`): ours (paper IV-C), the
+#: random and furthest baselines, ActiveNeRF (Pan et al., ECCV 2022; its own learner) and
+#: FisherRF (Jiang et al., ECCV 2024).
+POLICY_NAMES: tuple[str, ...] = ("ours", "random", "furthest", "activenerf", "fisherrf")
 #: The uncertainty measures (paper eq. 3-5 and Table II; see :mod:`actnerf_lite.uncertainty`).
 MEASURES: tuple[str, ...] = ("rgb", "depth", "entropy", "epistemic", "total")
 #: The planner's local refinements (see :mod:`actnerf_lite.planning`).
@@ -217,7 +221,7 @@ class LoopConfig:
     """
 
     object: str = "cheezit"
-    policy: str = "ours"  # ours | random | furthest
+    policy: str = "ours"  # one of POLICY_NAMES
     flip: bool = True  # allow Flip() actions (at most max_flips of them)
     iterations: int = field(default_factory=lambda: fast_or(20, 3))
     seed: int = 0

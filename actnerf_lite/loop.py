@@ -40,11 +40,9 @@ from typing import Any, Callable, Protocol
 import numpy as np
 
 from actnerf_lite import geometry as geo
-from actnerf_lite.configs import LoopConfig
+from actnerf_lite.configs import POLICY_NAMES, LoopConfig
 from actnerf_lite.runfolder import RunFolder, append_jsonl, read_jsonl, run_name, write_json, write_jsonl
 
-#: Policies the loop can run (``LoopConfig.policy``).
-POLICIES: tuple[str, ...] = ("ours", "random", "furthest")
 #: Where the time of an iteration goes (``seconds`` of every record and of metrics.json).
 PHASES: tuple[str, ...] = ("grasp", "decide", "move_capture", "flip_recovery", "train", "evaluate")
 MASKS: tuple[str, ...] = ("classical", "sim")
@@ -86,8 +84,8 @@ def check_config(cfg: LoopConfig) -> LoopConfig:
     if cfg.object not in OBJECT_NAMES and not Path(cfg.object).is_file():
         raise ValueError(f"unknown object {cfg.object!r}: choose one of {', '.join(OBJECT_NAMES)} "
                          "or give the path of a textured .obj")
-    if cfg.policy not in POLICIES:
-        raise ValueError(f"unknown policy {cfg.policy!r}: choose one of {', '.join(POLICIES)}")
+    if cfg.policy not in POLICY_NAMES:
+        raise ValueError(f"unknown policy {cfg.policy!r}: choose one of {', '.join(POLICY_NAMES)}")
     if cfg.masks not in MASKS:
         raise ValueError(f"unknown masks {cfg.masks!r}: choose 'classical' (the segmenter) or 'sim'")
     for name in ("iterations", "initial_views", "views_per_iteration", "image_size", "members",
@@ -193,8 +191,13 @@ class ActiveLearningLoop:
         self.truth = Truth(self.wc)  # evaluation only
         self.intr = self.wc.intr
         self.dataset = ViewDataset()
-        self.learner = NerfEnsemble(self.obj.box_half_size, cfg.members, seed=cfg.seed)
         self.policy = _make_policy(cfg)
+        if getattr(self.policy, "learner", "ensemble") == "activenerf":
+            from actnerf_lite.activenerf import ActiveNeRF
+
+            self.learner = ActiveNeRF(self.obj.box_half_size, seed=cfg.seed)
+        else:
+            self.learner = NerfEnsemble(self.obj.box_half_size, cfg.members, seed=cfg.seed)
         self.rng = np.random.default_rng(cfg.seed)
         with GroundTruthRenderer(self.obj, Intrinsics(cfg.image_size, cfg.image_size, self.intr.fovy_deg)) as r:
             self.validation = r.render(validation_poses(self.obj, cfg.n_validation))
@@ -253,7 +256,14 @@ class ActiveLearningLoop:
         self._begin_iteration()
         rec: dict[str, Any] = {"iteration": k}
         grasp, flip_pose = None, None
-        if cfg.flip and self.flips_done < cfg.max_flips:
+        flips_left = cfg.flip and self.flips_done < cfg.max_flips
+        external = getattr(self.policy, "flip_due", None)  # a policy that cannot grasp (ActiveNeRF)
+        if flips_left and external is not None:
+            if external(k):
+                with self._phase("flip_recovery"):
+                    rec["flip"] = self._external_flip()
+                self.cost += rec["flip"]["cost"]  # spent before the view's budget check
+        elif flips_left:
             with self._phase("grasp"):
                 grasp, flip_pose, rec["grasp"] = self._grasp_check()
         with self._phase("decide"):
@@ -282,6 +292,7 @@ class ActiveLearningLoop:
         rec["cost"] = (_flip_cost(self.policy) if flipped else 0.0) + (
             float(_move_cost(cams_before[reached[0]], reached[1])) if reached is not None else 0.0)
         self.cost += rec["cost"]
+        rec["cost"] += rec.get("flip", {}).get("cost", 0.0)  # an external flip's, already spent
         rec["cumulative_cost"] = self.cost
         self._train(cfg.steps_per_iteration)
         rec["views"] = len(self.dataset)
@@ -433,6 +444,25 @@ class ActiveLearningLoop:
         rot, pos = self.truth.object_pose_error(recovery.pop("T_world_obj"))
         info.update(recovery, true_rot_err_deg=rot, true_pos_err_m=pos)
         return info
+
+    def _external_flip(self) -> dict:
+        """The ActiveNeRF protocol's flip (paper V-B): an external manipulator turns the object
+        over (half a turn about its x axis, put down where it stood) and the robot is given the
+        true resting pose; it costs alpha_3 like the robot's own flip."""
+        T_before = self.truth.object_pose()
+        if self.flips_done == 0:
+            self.folder.save_model(self.learner.state_dict(), "before_flip.pt")
+        R = T_before[:3, :3] @ np.diag([1.0, -1.0, -1.0])
+        low = float((np.asarray(self.obj.mesh.vertices) @ R.T)[:, 2].min())
+        x, y = T_before[:2, 3]
+        T_rest = self.wc.place_object(geo.make_pose(R, (x, y, self.wc.layout.table_top_z + 0.002 - low)),
+                                      set_belief=True)
+        self._record_frame("flip")
+        self.flips_done += 1
+        self._truth_ref = self.truth.object_pose()
+        return {"ok": True, "reason": "", "arm": "external", "executed": True, "external": True,
+                "true_rot_err_deg": 0.0, "true_pos_err_m": 0.0, "cost": _flip_cost(self.policy),
+                "true_upside_down": bool(T_rest[2, 2] < 0)}
 
     def _recover(self, nominals: list[np.ndarray], reference: float, config) -> dict:
         """Recovery captures around the intended pose, iNeRF re-acquisition from each nominal (the
@@ -659,6 +689,8 @@ def _make_policy(cfg: LoopConfig):
 
     if cfg.policy == "ours":
         return make_policy("ours", config=PlannerConfig(allow_flip=cfg.flip, measure=cfg.measure))
+    if cfg.policy == "activenerf":  # its external flip: the middle of the paper's 20 iterations
+        return make_policy("activenerf", flip_at_iteration=max(1, min(cfg.iterations, 20) // 2))
     return make_policy(cfg.policy)
 
 
@@ -676,8 +708,7 @@ def _move_cost(T_from: np.ndarray, T_to: np.ndarray) -> float:
 def _flip_cost(policy) -> float:
     from actnerf_lite.configs import PlannerConfig
 
-    cfg = getattr(policy, "config", None) or PlannerConfig()
-    return float(cfg.flip_cost)
+    return float(getattr(getattr(policy, "config", None), "flip_cost", PlannerConfig().flip_cost))
 
 
 def _split_state(state: dict) -> tuple[dict[str, np.ndarray], dict]:

@@ -128,18 +128,31 @@ class FurthestPolicy(_Baseline):
                             {"sampled": self.n_samples, "reachable": len(T)})
 
 
-#: The policies :func:`make_policy` builds, by name.
+#: The policies :func:`make_policy` builds, by name (ActiveNeRF and FisherRF, in their own
+#: modules, are imported when asked for: :data:`actnerf_lite.configs.POLICY_NAMES` lists all).
 POLICIES: dict[str, type] = {"ours": OursPolicy, "random": RandomPolicy, "furthest": FurthestPolicy}
+_ELSEWHERE = {"activenerf": ("actnerf_lite.activenerf", "ActiveNeRFPolicy"),
+              "fisherrf": ("actnerf_lite.fisherrf", "FisherRFPolicy")}
+
+
+def policy_class(name: str) -> type:
+    """The class of the policy called ``name`` (one of :data:`actnerf_lite.configs.POLICY_NAMES`)."""
+    if name in POLICIES:
+        return POLICIES[name]
+    if name in _ELSEWHERE:
+        import importlib
+
+        module, cls = _ELSEWHERE[name]
+        return getattr(importlib.import_module(module), cls)
+    raise ValueError(f"unknown policy {name!r}: choose one of {', '.join([*POLICIES, *_ELSEWHERE])}")
 
 
 def make_policy(name: str, **options) -> Policy:
-    """The policy called ``name`` (see :data:`POLICIES`), built with ``options`` (its dataclass
+    """The policy called ``name`` (see :func:`policy_class`), built with ``options`` (its dataclass
     fields, e.g. ``make_policy("ours", config=PlannerConfig(allow_flip=False))`` or
     ``make_policy("furthest", n_samples=200)``)."""
-    if name not in POLICIES:
-        raise ValueError(f"unknown policy {name!r}: choose one of {', '.join(POLICIES)}")
-    cls = POLICIES[name]
-    allowed = {f.name for f in fields(cls) if f.init and f.name != "name"}
+    cls = policy_class(name)
+    allowed = {f.name for f in fields(cls) if f.init and f.name not in ("name", "learner")}
     unknown = sorted(set(options) - allowed)
     if unknown:
         raise ValueError(f"policy {name!r} has no option {', '.join(unknown)}: it takes {', '.join(sorted(allowed))}")

@@ -160,9 +160,20 @@ def embed_page(path: str | Path, height: int = 520):
 
 
 def load_model(path: str | Path):
-    """A learner saved in a run folder (``model.pt``, ``before_flip.pt``)."""
+    """A learner saved in a run folder (``model.pt``, ``before_flip.pt``): an ensemble, or an
+    :class:`~actnerf_lite.activenerf.ActiveNeRF` for ActiveNeRF runs (the state says which)."""
+    import torch
+
     from actnerf_lite.ensemble import NerfEnsemble
 
+    try:
+        state = torch.load(path, map_location="cpu", weights_only=True)
+    except Exception:  # noqa: BLE001  (missing, refused or foreign: the ensemble's loader says which)
+        state = None
+    if isinstance(state, dict) and state.get("kind") == "activenerf":
+        from actnerf_lite.activenerf import ActiveNeRF
+
+        return ActiveNeRF.from_state_dict(state)
     return NerfEnsemble.load(path)
 
 

@@ -22,7 +22,7 @@ from typing import Sequence
 
 import numpy as np
 
-from actnerf_lite.configs import LoopConfig
+from actnerf_lite.configs import POLICY_NAMES, LoopConfig
 from actnerf_lite.paper_numbers import BUDGETS, PAPER_TABLE1, PAPER_TABLE2, SECTIONS
 from actnerf_lite.runfolder import RunFolder
 
@@ -187,10 +187,9 @@ def reproduce(name: str, sections: Sequence[str], objects=None, rows=None, seeds
               run: bool = True, by: str = "policy") -> dict:
     """Run (unless ``run=False``) and tabulate one of the loop tables; writes ``<name>.md`` and
     ``<name>.csv`` into ``out_dir`` and returns a summary."""
-    from actnerf_lite.loop import POLICIES
     from actnerf_lite.sweeps import run_many
 
-    default_rows = POLICIES if by == "policy" else MEASURE_ROWS
+    default_rows = POLICY_NAMES if by == "policy" else MEASURE_ROWS
     objects, seeds, rows = _defaults(objects, seeds, rows, default_rows)
     base = base or LoopConfig()
     out = Path(out_dir)

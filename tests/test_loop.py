@@ -33,9 +33,11 @@ def without_timings(value):
     return value
 
 
-@pytest.mark.parametrize("policy,flip", [("ours", True), ("random", False), ("furthest", False)])
+@pytest.mark.parametrize("policy,flip", [("ours", True), ("random", False), ("furthest", False),
+                                         ("activenerf", False), ("fisherrf", True)])
 def test_each_policy_runs_and_writes_its_folder(tmp_path, policy, flip):
-    from actnerf_lite.ensemble import NerfEnsemble
+    from actnerf_lite.activenerf import ActiveNeRF
+    from actnerf_lite.replay import load_model
 
     cfg = tiny(policy=policy, flip=flip)
     metrics = run(cfg, tmp_path / "r")
@@ -53,9 +55,11 @@ def test_each_policy_runs_and_writes_its_folder(tmp_path, policy, flip):
     assert 0.0 <= metrics["fscore"] <= 1.0
     for name in ("config.json", "metrics.json", "curves.png", "replay.html", "model.pt"):
         assert (tmp_path / "r" / name).stat().st_size > 0, name
-    assert len(list((tmp_path / "r" / "captures").glob("*_mask.png"))) == metrics["views"]
+    # the training captures (numbered; a flip adds reference and recovery captures beside them)
+    assert len(list((tmp_path / "r" / "captures").glob("[0-9][0-9][0-9]_*_mask.png"))) == metrics["views"]
     assert folder.latest_checkpoint() is None  # a finished run keeps the model, not the resumable state
-    model = NerfEnsemble.load(tmp_path / "r" / "model.pt")
+    model = load_model(tmp_path / "r" / "model.pt")
+    assert isinstance(model, ActiveNeRF) == (policy == "activenerf")  # ActiveNeRF trains its own learner
     assert model.total_steps == records[-1]["train_steps"]
     page = (tmp_path / "r" / "replay.html").read_text()
     assert "animation" in page.lower()

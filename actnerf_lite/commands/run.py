@@ -5,7 +5,7 @@ import argparse
 import sys
 import time
 
-from actnerf_lite.configs import LoopConfig
+from actnerf_lite.configs import POLICY_NAMES, LoopConfig
 
 HELP = "run the active-learning loop in the workcell: learn an object's NeRF by choosing views (and flipping it)"
 
@@ -16,7 +16,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     d = _DEFAULTS
     p.add_argument("--object", default=d.object,
                    help=f"basket, cheezit, mug, rubiks, spam or a textured .obj (default {d.object})")
-    p.add_argument("--policy", default=d.policy, choices=["ours", "random", "furthest"],
+    p.add_argument("--policy", default=d.policy, choices=POLICY_NAMES,
                    help=f"how the next view is chosen (default {d.policy})")
     p.add_argument("--flip", action=argparse.BooleanOptionalAction, default=d.flip,
                    help="allow the robot to flip the object once (default: yes)")
