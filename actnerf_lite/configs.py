@@ -168,6 +168,23 @@ class Table3Config:
 
 
 @dataclass
+class SweepConfig:
+    """A sweep of active-learning runs for Tables I and II and the budget rows
+    (:mod:`actnerf_lite.tables`): every object x row x seed is one run folder.
+
+    ``rows``: the policies (Table I, budgets) or the uncertainty measures (Table II); None: all.
+    ``use_ray``: send the runs to Ray (``address`` of a running cluster, None: a local one), else
+    they run one after another in this process.
+    """
+
+    seeds: tuple[int, ...] = field(default_factory=lambda: fast_or((0, 1, 2), (0,)))
+    rows: tuple[str, ...] | None = None
+    iterations: int = field(default_factory=lambda: LoopConfig().iterations)
+    use_ray: bool = False
+    address: str | None = None
+
+
+@dataclass
 class ActiveNeRFConfig:
     """The ActiveNeRF learner (Pan et al., ECCV 2022): one voxel-grid field with a variance head.
 

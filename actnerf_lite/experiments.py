@@ -1,5 +1,6 @@
-"""Reproductions of the paper's tables: a small registry, ``TABLES[name] = (function, config class,
-help)``; ``function(objects, config, out_dir, progress) -> dict``.
+"""Reproductions of the paper's tables: a small registry, ``TABLES[name] = (function, config
+class)``; ``function(objects, config, out_dir) -> dict``. Tables I and II and the budget rows are
+sweeps of active-learning runs (:mod:`actnerf_lite.tables`); Table III is below.
 
 ``python -m actnerf_lite reproduce <name>`` runs one of them (``commands/reproduce.py``). Each table
 function writes ``<name>.md`` and ``<name>.csv`` into ``out_dir`` and returns a summary dict.
@@ -25,9 +26,10 @@ import numpy as np
 from scipy.spatial.transform import Rotation
 
 from actnerf_lite import geometry as geo
+from actnerf_lite import tables
 from actnerf_lite.cameras import Intrinsics
 from actnerf_lite.config import fast_or
-from actnerf_lite.configs import Table3Config
+from actnerf_lite.configs import SweepConfig, Table3Config
 from actnerf_lite.objects import OBJECT_NAMES
 from actnerf_lite.pose_recovery import reacquire
 from actnerf_lite.progress import track
@@ -237,5 +239,8 @@ def write_table(rows: list[dict], out_dir: Path, name: str, note: str = "") -> t
 #: (The one-line help of each lives in ``commands/reproduce.py``, which must not import this module
 #: for ``--help``.)
 TABLES: dict[str, tuple[Callable[..., dict], type]] = {
+    "table1": (tables.table1, SweepConfig),
+    "table2": (tables.table2, SweepConfig),
+    "budget": (tables.budget, SweepConfig),
     "table3": (table3, Table3Config),
 }

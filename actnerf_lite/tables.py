@@ -22,7 +22,7 @@ from typing import Sequence
 
 import numpy as np
 
-from actnerf_lite.configs import POLICY_NAMES, LoopConfig
+from actnerf_lite.configs import POLICY_NAMES, LoopConfig, SweepConfig
 from actnerf_lite.paper_numbers import BUDGETS, PAPER_TABLE1, PAPER_TABLE2, SECTIONS
 from actnerf_lite.runfolder import RunFolder
 
@@ -173,30 +173,36 @@ def write_csv(summaries: dict[str, dict], path: Path) -> Path:
 
 
 # ---------------------------------------------------------------------------------- tables
-def _defaults(objects, seeds, rows, default_rows):
+def _objects(objects) -> tuple[str, ...]:
     from actnerf_lite.config import fast_or
     from actnerf_lite.objects import OBJECT_NAMES
 
-    objects = tuple(objects) if objects else fast_or(OBJECT_NAMES, ("rubiks",))
-    seeds = tuple(seeds) if seeds is not None else tuple(range(fast_or(3, 1)))
-    return objects, seeds, tuple(rows) if rows else tuple(default_rows)
+    return tuple(objects) if objects else fast_or(OBJECT_NAMES, ("rubiks",))
 
 
-def reproduce(name: str, sections: Sequence[str], objects=None, rows=None, seeds=None, out_dir="results",
-              base: LoopConfig | None = None, use_ray: bool = False, address: str | None = None,
+def reproduce(name: str, sections: Sequence[str], objects: Sequence[str] | None = None,
+              config: SweepConfig | None = None, out_dir: str | Path = "results", base: LoopConfig | None = None,
               run: bool = True, by: str = "policy") -> dict:
-    """Run (unless ``run=False``) and tabulate one of the loop tables; writes ``<name>.md`` and
-    ``<name>.csv`` into ``out_dir`` and returns a summary."""
+    """Run (unless ``run=False``) and tabulate one of the loop tables: the runs go into
+    ``out_dir/runs`` (finished ones are read, interrupted ones resumed), ``<name>.md`` and
+    ``<name>.csv`` into ``out_dir``; returns a summary. ``base``: the loop settings every run
+    starts from (default :class:`LoopConfig`'s)."""
     from actnerf_lite.sweeps import run_many
 
-    default_rows = POLICY_NAMES if by == "policy" else MEASURE_ROWS
-    objects, seeds, rows = _defaults(objects, seeds, rows, default_rows)
-    base = base or LoopConfig()
+    cfg = config or SweepConfig()
+    known = POLICY_NAMES if by == "policy" else MEASURE_ROWS
+    rows = tuple(cfg.rows) if cfg.rows else known
+    bad = [r for r in rows if r not in known]
+    if bad:
+        raise ValueError(f"unknown {'policies' if by == 'policy' else 'measures'} {', '.join(bad)}: choose from "
+                         f"{', '.join(known)}")
+    objects, seeds = _objects(objects), tuple(cfg.seeds)
+    base = replace(base or LoopConfig(), iterations=cfg.iterations)
     out = Path(out_dir)
     root = out / "runs"
     per_section = {s: section_configs(s, objects, rows, seeds, base, by) for s in sections}
     if run:
-        run_many([c for cfgs in per_section.values() for c in cfgs], root, use_ray=use_ray, address=address)
+        run_many([c for cfgs in per_section.values() for c in cfgs], root, use_ray=cfg.use_ray, address=cfg.address)
     paper = PAPER_TABLE1 if by == "policy" else PAPER_TABLE2
     key = (lambda r: r) if by == "policy" else (lambda r: _PAPER_MEASURE[r])
     row_of = (lambda c: c.policy) if by == "policy" else (lambda c: c.measure)
@@ -211,22 +217,26 @@ def reproduce(name: str, sections: Sequence[str], objects=None, rows=None, seeds
     n_all = sum(len(c) for c in per_section.values())
     note = (f"{n_done} of {n_all} runs finished ({len(seeds)} seed(s), {base.iterations} iterations, "
             f"{base.image_size} px, {base.members} members; cells: mean ± sd over seeds, the paper's value in "
-            "brackets; F* = F-score x 10, tau 2.5 mm). Runs: `" + str(root) + "`.")
+            "brackets; F* = F-score x 10, tau 2.5 mm; ActiveNeRF's flip is the protocol's external one, with "
+            "the true pose). Runs: `" + str(root) + "`.")
     md = write_markdown(blocks, out / f"{name}.md", name, note)
     csv = write_csv(summaries, out / f"{name}.csv")
     return {"markdown": str(md), "csv": str(csv), "runs_finished": n_done, "runs": n_all, "summary": summaries}
 
 
-def table1(**kw) -> dict:
+def table1(objects: Sequence[str] | None = None, config: SweepConfig | None = None, out_dir: str | Path = "results",
+           **kw) -> dict:
     """Table I: every policy with and without grasping, 20 iterations (see the module docstring)."""
-    return reproduce("table1", ("iterations_noflip", "iterations_flip"), **kw)
+    return reproduce("table1", ("iterations_noflip", "iterations_flip"), objects, config, out_dir, **kw)
 
 
-def budget(**kw) -> dict:
+def budget(objects: Sequence[str] | None = None, config: SweepConfig | None = None, out_dir: str | Path = "results",
+           **kw) -> dict:
     """The cost-budget rows of Table I: budget 2 without flip, 3 with."""
-    return reproduce("budget", ("budget_noflip", "budget_flip"), **kw)
+    return reproduce("budget", ("budget_noflip", "budget_flip"), objects, config, out_dir, **kw)
 
 
-def table2(**kw) -> dict:
+def table2(objects: Sequence[str] | None = None, config: SweepConfig | None = None, out_dir: str | Path = "results",
+           **kw) -> dict:
     """Table II: ours with each uncertainty measure, without grasping (20 iterations, budget 2)."""
-    return reproduce("table2", ("iterations_noflip", "budget_noflip"), by="measure", **kw)
+    return reproduce("table2", ("iterations_noflip", "budget_noflip"), objects, config, out_dir, by="measure", **kw)

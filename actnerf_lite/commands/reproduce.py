@@ -1,18 +1,27 @@
 """``python -m actnerf_lite reproduce TABLE``: re-run one of the paper's tables (see
-:mod:`actnerf_lite.experiments`), writing ``TABLE.md`` and ``TABLE.csv`` into ``--out``."""
+:mod:`actnerf_lite.experiments`), writing ``TABLE.md`` and ``TABLE.csv`` into ``--out``.
+
+Tables I and II and the budget rows are sweeps of active-learning runs: each run is a folder under
+``--out``/runs, finished runs are read back and interrupted ones resumed, so the same command
+continues a stopped sweep and a partial sweep gives a partial table (n per cell)."""
 from __future__ import annotations
 
 import argparse
 import os
 from dataclasses import fields
 
-from actnerf_lite.configs import Table3Config, default_text
+from actnerf_lite.configs import MEASURES, POLICY_NAMES, SweepConfig, Table3Config, default_text
 
 #: The tables ``reproduce`` knows: name -> one-line help (the functions live in
 #: :data:`actnerf_lite.experiments.TABLES`, imported only when one runs).
 TABLE_HELP: dict[str, str] = {
+    "table1": "PSNR and F-score per policy, with and without grasping, 20 iterations (Table I)",
+    "budget": "the same policies within cost budgets 2 (no flip) and 3 (flip) (Table I, section V-C)",
+    "table2": "ours with each uncertainty measure (Table II)",
     "table3": "pose re-acquisition success per optimiser, single vs multi-image (Table III)",
 }
+#: The tables that are sweeps of loop runs (the others take --cases).
+SWEEPS = ("table1", "budget", "table2")
 
 HELP = "reproduce a table of the paper (" + ", ".join(TABLE_HELP) + "), writing Markdown and CSV"
 
@@ -21,12 +30,46 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("table", choices=sorted(TABLE_HELP), help="; ".join(f"{k}: {v}" for k, v in TABLE_HELP.items()))
     parser.add_argument("--fast", action="store_true", help="small smoke version (same as ACTNERF_FAST=1)")
     parser.add_argument("--objects", nargs="+", default=None, metavar="NAME",
-                        help="objects to use (default: all five; fast: cheezit)")
-    parser.add_argument("--out", default="results", help="output folder (default: results)")
-    parser.add_argument("--cases", type=int, default=None,
-                        help=f"cases per object (table3; {default_text(Table3Config, 'n_cases')})")
-    parser.add_argument("--seed", type=int, default=None, help=f"seed ({default_text(Table3Config, 'seed')})")
+                        help="objects to use (default: all five; fast: table3 cheezit, the sweeps rubiks)")
+    parser.add_argument("--out", default="results", help="output folder (default: results; sweeps keep their runs "
+                        "in OUT/runs)")
     parser.add_argument("--json", action="store_true", help="print the result as one JSON object")
+    sweep = parser.add_argument_group("sweeps (table1, budget, table2)")
+    sweep.add_argument("--seeds", type=int, nargs="+", default=None, metavar="K",
+                       help=f"seeds ({default_text(SweepConfig, 'seeds')})")
+    sweep.add_argument("--policies", nargs="+", default=None, choices=POLICY_NAMES, metavar="POLICY",
+                       help="rows of table1/budget (default: all of " + ", ".join(POLICY_NAMES) + ")")
+    sweep.add_argument("--measures", nargs="+", default=None, choices=[m for m in MEASURES if m != "depth"],
+                       metavar="MEASURE", help="rows of table2 (default: rgb, entropy, epistemic, total)")
+    sweep.add_argument("--iterations", type=int, default=None,
+                       help=f"iterations per run ({default_text(SweepConfig, 'iterations')})")
+    sweep.add_argument("--ray", nargs="?", const="", default=None, metavar="ADDRESS",
+                       help="run on Ray: a running cluster's ADDRESS (e.g. auto or ray://host:10001), or a local "
+                            "Ray with one worker per core when no address is given (default: one run after "
+                            "another in this process)")
+    t3 = parser.add_argument_group("table3")
+    t3.add_argument("--cases", type=int, default=None,
+                    help=f"cases per object ({default_text(Table3Config, 'n_cases')})")
+    t3.add_argument("--seed", type=int, default=None, help=f"seed ({default_text(Table3Config, 'seed')})")
+
+
+def _config(args: argparse.Namespace, config_cls: type):
+    """The table's config from the flags it takes; a flag it does not take is an error."""
+    rows = args.policies if args.table != "table2" else args.measures
+    given = {"n_cases": args.cases, "seed": args.seed, "seeds": tuple(args.seeds) if args.seeds else None,
+             "rows": tuple(rows) if rows else None, "iterations": args.iterations}
+    if args.ray is not None:
+        given.update(use_ray=True, address=args.ray or None)
+    flags = {"n_cases": "--cases", "seed": "--seed", "seeds": "--seeds", "iterations": "--iterations",
+             "use_ray": "--ray", "address": "--ray", "rows": "--measures" if args.table == "table2" else "--policies"}
+    names = {f.name for f in fields(config_cls)}
+    unused = sorted({flags[k] for k, v in given.items() if v is not None and k not in names})
+    wrong_rows = args.measures if args.table != "table2" else args.policies
+    if wrong_rows:
+        unused.append("--measures" if args.table != "table2" else "--policies")
+    if unused:
+        raise ValueError(f"{args.table} does not take {', '.join(unused)}")
+    return config_cls(**{k: v for k, v in given.items() if v is not None and k in names})
 
 
 def run(args: argparse.Namespace) -> dict:
@@ -35,15 +78,10 @@ def run(args: argparse.Namespace) -> dict:
     from actnerf_lite.experiments import TABLES
 
     fn, config_cls = TABLES[args.table]
-    given = {"n_cases": args.cases, "seed": args.seed}
-    names = {f.name for f in fields(config_cls)}
-    unused = sorted(k for k, v in given.items() if v is not None and k not in names)
-    if unused:
-        raise ValueError(f"{args.table} has no setting {', '.join(unused)}")
-    config = config_cls(**{k: v for k, v in given.items() if v is not None})
+    config = _config(args, config_cls)
     result = fn(objects=tuple(args.objects) if args.objects else None, config=config, out_dir=args.out)
     if not getattr(args, "json", False):
-        for key in ("rows", "per_object", "cases_csv"):
+        for key in ("rows", "per_object", "cases_csv", "summary"):
             result.pop(key, None)
         with open(result["markdown"]) as fh:
             print(fh.read())

@@ -1,0 +1,95 @@
+"""Sweeps of loop runs and the tables built from them (fast mode, tiny runs): Table I with every
+policy and the paper's columns, a resumed sweep that does no finished run twice, the Ray path equal
+to the serial path."""
+from __future__ import annotations
+
+import csv
+import json
+from dataclasses import replace
+
+import pytest
+
+from actnerf_lite import loop as loop_module
+from actnerf_lite.configs import POLICY_NAMES, LoopConfig, SweepConfig
+from actnerf_lite.paper_numbers import PAPER_TABLE1
+from actnerf_lite.runfolder import RunFolder
+from actnerf_lite.sweeps import run_dirs, run_many
+from actnerf_lite.tables import table1
+
+
+def tiny(**kw) -> LoopConfig:
+    """A small, quick run on the Rubik's cube (32 px, 3 members, few steps, one iteration)."""
+    base = LoopConfig(object="rubiks", policy="random", flip=False, iterations=1, image_size=32, members=3,
+                      initial_steps=20, steps_per_iteration=6, eval_every=0, n_validation=8, masks="sim")
+    return replace(base, **kw)
+
+
+def records_without_timings(folder) -> list[dict]:
+    def strip(v):
+        if isinstance(v, dict):
+            return {k: strip(x) for k, x in v.items() if "seconds" not in k and k not in ("load_average", "out")}
+        if isinstance(v, list):
+            return [strip(x) for x in v]
+        return v
+
+    return strip(RunFolder(folder).records())
+
+
+def test_table1_has_every_policy_both_sections_and_the_papers_numbers(tmp_path):
+    res = table1(objects=("rubiks",), config=SweepConfig(seeds=(0,), iterations=1), out_dir=tmp_path, base=tiny())
+    assert res["runs"] == res["runs_finished"] == 2 * len(POLICY_NAMES)
+    md = (tmp_path / "table1.md").read_text()
+    for policy in POLICY_NAMES:
+        assert f"| {policy} |" in md
+    for section in ("20 iterations without grasping", "20 iterations with grasping"):
+        assert section in md, md[:400]
+    # the paper's Rubik's-cube PSNR of ours with grasping is printed beside ours
+    assert f"({PAPER_TABLE1['iterations_flip']['ours']['rubiks'][0]:.1f})" in md
+    rows = list(csv.DictReader((tmp_path / "table1.csv").open()))
+    cells = {(r["section"], r["row"], r["object"], r["metric"]) for r in rows if r["n"] == "1"}
+    for policy in POLICY_NAMES:
+        for section in ("iterations_noflip", "iterations_flip"):
+            assert (section, policy, "rubiks", "psnr") in cells
+    # a table read back from the folders (run=False) is the same table
+    again = table1(objects=("rubiks",), config=SweepConfig(seeds=(0,), iterations=1), out_dir=tmp_path,
+                   base=tiny(), run=False)
+    assert again["summary"] == res["summary"]
+
+
+def test_a_resumed_sweep_does_no_finished_run_twice(tmp_path, monkeypatch):
+    started = []
+    real_run = loop_module.run
+
+    def counting_run(config=None, out=None, **kw):
+        started.append(out.name)
+        return real_run(config, out, **kw)
+
+    monkeypatch.setattr(loop_module, "run", counting_run)
+    a, b = tiny(seed=0), tiny(seed=1)
+    run_many([a], tmp_path, progress=False)
+    assert started == ["rubiks_random_s0"]
+    first = json.loads((tmp_path / "rubiks_random_s0" / "metrics.json").read_text())
+    metrics = run_many([a, b], tmp_path, progress=False)  # the sweep grows: only the new run runs
+    assert started == ["rubiks_random_s0", "rubiks_random_s1"]
+    assert metrics[0] == first
+    run_many([a, b], tmp_path, progress=False)
+    assert len(started) == 2
+
+
+def test_the_ray_path_gives_the_same_folders_as_the_serial_path(tmp_path):
+    import ray  # noqa: F401  (pinned in environment.txt: the Ray path is part of the kit)
+    configs = [tiny(seed=0), tiny(policy="furthest", seed=1)]
+    serial = run_many(configs, tmp_path / "serial", progress=False)
+    on_ray = run_many(configs, tmp_path / "ray", use_ray=True)
+    strip = [{k: v for k, v in m.items() if "seconds" not in k and k != "load_average"} for m in (serial + on_ray)]
+    assert strip[:2] == strip[2:]
+    for d_serial, d_ray in zip(run_dirs(configs, tmp_path / "serial"), run_dirs(configs, tmp_path / "ray")):
+        assert records_without_timings(d_serial) == records_without_timings(d_ray)
+        assert sorted(p.name for p in (d_serial / "captures").iterdir()) == \
+            sorted(p.name for p in (d_ray / "captures").iterdir())
+
+
+def test_a_bad_row_name_is_refused_before_anything_runs(tmp_path):
+    with pytest.raises(ValueError, match="unknown policies nerfy"):
+        table1(objects=("rubiks",), config=SweepConfig(rows=("nerfy",)), out_dir=tmp_path)
+    assert not (tmp_path / "runs").exists()
