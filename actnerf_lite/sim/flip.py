@@ -31,7 +31,16 @@ import numpy as np
 from scipy.spatial.transform import Rotation
 
 from actnerf_lite import geometry as geo
-from actnerf_lite.sim.arms import FINGER_OPEN, MAX_OPENING_M, PARK, PEAK_SPEED, POS_TOL_M, ROT_TOL_DEG, JointPath
+from actnerf_lite.sim.arms import (
+    FINGER_OPEN,
+    MAX_OPENING_M,
+    PARK,
+    PEAK_SPEED,
+    POS_TOL_M,
+    ROT_TOL_DEG,
+    JointPath,
+    site_pose,
+)
 from actnerf_lite.sim.scene import DEFAULT_LAYOUT, GRASP_SITE_Z, Layout
 from actnerf_lite.sim.truth import Truth
 
@@ -55,27 +64,43 @@ CARRY_SPEED = 0.35  # rad/s peak while holding the object
 #: go, only the fingers may touch it. Everything keeps FLIP_ENV_MARGIN_M from the table.
 FLIP_OBJECT_MARGIN_M = 0.01
 FLIP_ENV_MARGIN_M = 0.005
+#: While held, the object may move this much in the hand (m, deg) and still count as held.
+HOLD_DRIFT = (0.01, 10.0)
 
 
 @dataclass
 class Grasp:
     """A lateral grasp in the object frame: the point between the finger pads, the horizontal
-    direction the fingers close along, and the object's width there (must be < 8 cm)."""
+    direction the fingers close along, and the object's width there (must be < 8 cm).
+
+    "Horizontal" is with respect to ``up_obj``, the world's up direction in the object frame at
+    the pose the grasp is meant for: +z (the default) for an object standing upright or upside
+    down, another axis for one lying on its side (the closing axis must then be perpendicular to
+    it). The planner checks it against the believed object pose."""
 
     center_obj: np.ndarray
     closing_axis_obj: np.ndarray
     width_m: float
     score: float = 0.0
+    up_obj: np.ndarray = field(default_factory=lambda: np.array([0.0, 0.0, 1.0]))
 
     def __post_init__(self) -> None:
         self.center_obj = np.asarray(self.center_obj, float).reshape(3)
         axis = np.asarray(self.closing_axis_obj, float).reshape(3)
-        if not (np.all(np.isfinite(self.center_obj)) and np.all(np.isfinite(axis)) and np.isfinite(self.width_m)):
+        up = np.asarray(self.up_obj, float).reshape(3)
+        if not (np.all(np.isfinite(self.center_obj)) and np.all(np.isfinite(axis)) and np.isfinite(self.width_m)
+                and np.all(np.isfinite(up))):
             raise ValueError("grasp contains NaN or inf")
-        if np.linalg.norm(axis[:2]) < 1e-6 or abs(axis[2]) > np.sin(np.radians(20)) * np.linalg.norm(axis):
-            raise ValueError("closing_axis_obj must be (nearly) horizontal in the object frame, "
-                             f"got {axis.tolist()}; lateral grasps close along the object's x-y plane")
-        self.closing_axis_obj = axis / np.linalg.norm(axis)
+        if np.linalg.norm(up) < 1e-9:
+            raise ValueError("up_obj must be a direction (the world's up in the object frame), got zeros")
+        up = up / np.linalg.norm(up)
+        n = np.linalg.norm(axis)
+        if n < 1e-6 or abs(axis @ up) > np.sin(np.radians(20)) * n:
+            raise ValueError("closing_axis_obj must be (nearly) horizontal: perpendicular to up_obj "
+                             f"{np.round(up, 3).tolist()} (default +z, the object upright), got {axis.tolist()}; "
+                             "lateral grasps close along the table's plane")
+        self.closing_axis_obj = axis / n
+        self.up_obj = up
 
 
 def default_grasp(obj, T_world_obj: np.ndarray | None = None) -> Grasp:
@@ -83,36 +108,45 @@ def default_grasp(obj, T_world_obj: np.ndarray | None = None) -> Grasp:
     objects so that the hand clears the table), the pads near the face at the end of the longer
     side where the mesh's centroid lies (the mug's body, not its handle): as deep as possible
     (up to 2.5 cm) where the object is at most ``FREE_WIDTH_M`` wide (curved sides: the open
-    fingers then slide on without pushing it), else 2.5 cm deep. With ``T_world_obj`` showing
-    the object upside down, "raised" is toward the object's -z."""
+    fingers then slide on without pushing it), else 2.5 cm deep.
+
+    "Horizontal" and "raised" are with respect to the object axis nearest the world's up at
+    ``T_world_obj`` (None: upright, +z): -z for the object upside down, x or y on its side (the
+    grasp's ``up_obj``)."""
     ext = np.asarray(obj.extents, float)
-    close_i, along_i = (0, 1) if ext[0] <= ext[1] else (1, 0)
-    up = -1.0 if T_world_obj is not None and np.asarray(T_world_obj)[2, 2] < 0 else 1.0
-    z = up * max(0.0, MIN_GRASP_HEIGHT_M - ext[2] / 2)
+    up_w = np.array([0.0, 0.0, 1.0]) if T_world_obj is None else np.asarray(T_world_obj)[:3, :3].T[:, 2]
+    up_i = int(np.argmax(np.abs(up_w)))
+    up = 1.0 if up_w[up_i] >= 0 else -1.0
+    i, j = [k for k in range(3) if k != up_i]
+    close_i, along_i = (i, j) if ext[i] <= ext[j] else (j, i)
+    h = up * max(0.0, MIN_GRASP_HEIGHT_M - ext[up_i] / 2)
     sign = -1.0 if float(np.asarray(obj.mesh.centroid)[along_i]) < -0.002 else 1.0
     half = ext[along_i] / 2
-    options = [(sign * max(0.0, half - d), _width_at(obj.mesh, along_i, close_i, sign * max(0.0, half - d), z))
+    options = [(sign * max(0.0, half - d),
+                _width_at(obj.mesh, along_i, close_i, sign * max(0.0, half - d), h, up_i))
                for d in np.arange(PAD_DEPTH_M, 0.0099, -0.0025)]
     best = next((o for o in options if o[1] <= FREE_WIDTH_M), options[0])
     center = np.zeros(3)
-    center[along_i], center[2] = best[0], z
+    center[along_i], center[up_i] = best[0], h
     axis = np.zeros(3)
     axis[close_i] = 1.0
-    return Grasp(center, axis, best[1])
+    up_obj = np.zeros(3)
+    up_obj[up_i] = up
+    return Grasp(center, axis, best[1], up_obj=up_obj)
 
 
-def _width_at(mesh, along_i: int, close_i: int, coord: float, z: float) -> float:
-    """Width of a mesh along axis ``close_i`` on the line (axis ``along_i`` = coord, height z):
-    from the cross-section of the mesh by the plane ``along_i = coord``."""
+def _width_at(mesh, along_i: int, close_i: int, coord: float, h: float, up_i: int = 2) -> float:
+    """Width of a mesh along axis ``close_i`` on the line (axis ``along_i`` = coord, axis
+    ``up_i`` = h): from the cross-section of the mesh by the plane ``along_i = coord``."""
     normal = np.zeros(3)
     normal[along_i] = 1.0
     section = mesh.section(plane_origin=normal * coord, plane_normal=normal)
     hits = []
     for curve in ([] if section is None else section.discrete):
         p, q = curve[:-1], curve[1:]
-        cross = (p[:, 2] - z) * (q[:, 2] - z) <= 0
-        dz = np.where(np.abs(q[:, 2] - p[:, 2]) < 1e-12, 1e-12, q[:, 2] - p[:, 2])
-        t = np.clip((z - p[:, 2]) / dz, 0.0, 1.0)
+        cross = (p[:, up_i] - h) * (q[:, up_i] - h) <= 0
+        dz = np.where(np.abs(q[:, up_i] - p[:, up_i]) < 1e-12, 1e-12, q[:, up_i] - p[:, up_i])
+        t = np.clip((h - p[:, up_i]) / dz, 0.0, 1.0)
         hits.extend((p[:, close_i] + t * (q[:, close_i] - p[:, close_i]))[cross])
     return float(np.ptp(hits)) if len(hits) >= 2 else float(mesh.extents[close_i])
 
@@ -129,8 +163,7 @@ def intended_flip_pose(grasp: Grasp, T_world_obj: np.ndarray, obj, layout: Layou
     axis = _approach_axis(grasp, T_wo)
     R = Rotation.from_rotvec(np.pi * axis).as_matrix()
     T = geo.make_pose(R @ T_wo[:3, :3], g + R @ (T_wo[:3, 3] - g))
-    T[2, 3] -= _lowest_z(obj, T) - layout.table_top_z
-    return T
+    return _on_table(obj, T, layout)
 
 
 def _closing_direction(grasp: Grasp, T_wo: np.ndarray) -> np.ndarray:
@@ -146,6 +179,13 @@ def _closing_direction(grasp: Grasp, T_wo: np.ndarray) -> np.ndarray:
 def _approach_axis(grasp: Grasp, T_wo: np.ndarray) -> np.ndarray:
     """A horizontal approach direction of the hand for ``grasp`` (the other is its opposite)."""
     return np.cross([0.0, 0.0, 1.0], _closing_direction(grasp, T_wo))
+
+
+def _on_table(obj, T_world_obj: np.ndarray, layout: Layout) -> np.ndarray:
+    """``T_world_obj`` moved vertically so that its lowest bounding-box corner is on the table."""
+    T = geo.check_finite_pose(T_world_obj, "T_world_obj").copy()
+    T[2, 3] -= _lowest_z(obj, T) - layout.table_top_z
+    return T
 
 
 def _lowest_z(obj, T: np.ndarray) -> float:
@@ -223,13 +263,30 @@ class FlipPlanner:
 
     # ---------------------------------------------------------------- planning
     def plan(self, grasp: Grasp) -> FlipPlan:
-        """A plan for ``grasp`` at the believed object pose whose whole path passes the clearance
-        checks (``ok``), or ``ok=False`` and the reason. Tries each arm, approach side and wrist
-        roll (closing sign), several IK solutions of the grasp pose and both roll directions;
-        returns the first plan that passes."""
+        """A plan for the flip of ``grasp`` at the believed object pose whose whole path passes
+        the clearance checks (``ok``), or ``ok=False`` and the reason. Tries each arm, approach
+        side and wrist roll (closing sign), several IK solutions of the grasp pose and both roll
+        directions; returns the first plan that passes."""
+        return self._plan(grasp, roll=True)
+
+    def plan_lift(self, grasp: Grasp) -> FlipPlan:
+        """A plan to grasp, lift (``LIFT_M``), hold, put back, release and retreat, without the
+        roll: the flip's approach, close and lift segments, a "hold" segment (the executor holds
+        it for the time asked), then "lower" back to the grasp height (the fingers open at its
+        end) and "retreat". ``T_world_obj_intended`` is where the object is put back: at the
+        believed pose, on the table."""
+        return self._plan(grasp, roll=False)
+
+    def _plan(self, grasp: Grasp, roll: bool) -> FlipPlan:
         wc = self.wc
         T_wo = wc.believed_object_pose
-        T_int = intended_flip_pose(grasp, T_wo, wc.obj, wc.layout)
+        T_int = intended_flip_pose(grasp, T_wo, wc.obj, wc.layout) if roll else _on_table(wc.obj, T_wo, wc.layout)
+        what = "flip" if roll else "lift"
+        tilt = float(np.degrees(np.arcsin(min(1.0, abs((T_wo[:3, :3] @ grasp.closing_axis_obj)[2])))))
+        if tilt > 20.0:
+            return FlipPlan(False, f"the grasp's closing axis is {tilt:.0f} deg from horizontal at the believed object "
+                            "pose: the gripper closes horizontally; give the grasp for the object as it rests "
+                            "(Grasp.up_obj = the world's up in the object frame)", T_world_obj_intended=T_int)
         if grasp.width_m > MAX_OPENING_M - 0.001:
             return FlipPlan(False, f"grasp width {grasp.width_m * 100:.1f} cm does not fit the "
                             f"{MAX_OPENING_M * 100:.0f} cm gripper opening", T_world_obj_intended=T_int)
@@ -250,7 +307,7 @@ class FlipPlanner:
                 continue
             for a, cs in itertools.product(approaches, (1.0, -1.0)):
                 for q_grasp in self._grasp_solutions(arm, geo.make_pose(_hand_rotation(cs * c, a), g)):
-                    for rs in (1.0, -1.0):
+                    for rs in ((1.0, -1.0) if roll else (0.0,)):
                         p = self._plan_one(arm, g, cs * c, a, rs, T_wo, T_int, q_grasp)
                         if p.ok:
                             p.park = park
@@ -258,7 +315,7 @@ class FlipPlanner:
                         reasons.append(p.reason)
         if not reasons:
             reasons = ["the grasp pose is out of reach of both arms"]
-        return FlipPlan(False, "no flip plan keeps the clearances: " + "; ".join(sorted(set(reasons))[:3]),
+        return FlipPlan(False, f"no {what} plan keeps the clearances: " + "; ".join(sorted(set(reasons))[:3]),
                         T_world_obj_intended=T_int)
 
     def _grip(self, arm: str) -> np.ndarray:
@@ -303,7 +360,8 @@ class FlipPlanner:
     def _plan_one(self, arm: str, g: np.ndarray, closing: np.ndarray, approach: np.ndarray,
                   roll_sign: float, T_wo: np.ndarray, T_int: np.ndarray, q_grasp: np.ndarray) -> FlipPlan:
         """Chain IK from the grasp solution forward (lift, roll, place, retreat) and backward
-        (the approach), then check the clearances along the whole joint path."""
+        (the approach), then check the clearances along the whole joint path. ``roll_sign`` 0:
+        no roll (the lift: lift, hold, lower back, retreat)."""
         wc = self.wc
         R = _hand_rotation(closing, approach)
         z = np.array([0.0, 0.0, 1.0])
@@ -312,8 +370,8 @@ class FlipPlanner:
         T_go = geo.invert(geo.make_pose(R, g)) @ T_wo  # the object in the hand frame while held
         lift = g + z * LIFT_M
         R_roll = [Rotation.from_rotvec(approach * roll_sign * np.pi * k / ROLL_STEPS).as_matrix() @ R
-                  for k in range(1, ROLL_STEPS + 1)]
-        R_end = R_roll[-1]
+                  for k in range(1, ROLL_STEPS + 1)] if roll_sign else []
+        R_end = R_roll[-1] if R_roll else R
         T_after = geo.make_pose(R_end, lift) @ T_go  # held at the top of the roll: T_int, raised
         # release no lower than the hand can go: small objects are let go a little above the table
         drop = min(_lowest_z(wc.obj, T_after) - wc.layout.table_top_z - PLACE_CLEARANCE_M,
@@ -357,13 +415,17 @@ class FlipPlanner:
             res = wc.check_path(arm, way, q_from=q_from, T_obj=T_obj, carry_radius_m=carry_r, **margins)
             if not res.ok:
                 return FlipPlan(False, f"{arm}: {what}: {res.reason}", arm)
+        n_lift, n_roll = len(_line(R, g, lift)), len(R_roll)
+        middle = ([Segment("roll", qf[n_lift:n_lift + n_roll], CARRY_SPEED, carry=True),
+                   Segment("place", qf[n_lift + n_roll:i_out], CARRY_SPEED, fingers=FINGER_OPEN, carry=True)]
+                  if n_roll else
+                  [Segment("hold", qf[n_lift - 1:n_lift], CARRY_SPEED, carry=True),
+                   Segment("lower", qf[n_lift:i_out], CARRY_SPEED, fingers=FINGER_OPEN, carry=True)])
         segments = [
             Segment("approach", np.vstack([via_in.waypoints, descent[1:], insertion[1:], q_grasp[None]])),
             Segment("close", q_grasp[None], CARRY_SPEED, fingers=0.0, carry=True),
-            Segment("lift", qf[:len(_line(R, g, lift))], CARRY_SPEED, carry=True),
-            Segment("roll", qf[len(_line(R, g, lift)):len(_line(R, g, lift)) + ROLL_STEPS], CARRY_SPEED, carry=True),
-            Segment("place", qf[len(_line(R, g, lift)) + ROLL_STEPS:i_out], CARRY_SPEED, fingers=FINGER_OPEN,
-                    carry=True),
+            Segment("lift", qf[:n_lift], CARRY_SPEED, carry=True),
+            *middle,
             Segment("retreat", np.vstack([qf[i_out:], via_out.waypoints])),
         ]
         return FlipPlan(True, "ok", arm, segments, T_int, max(wb, wf), approach)
@@ -378,38 +440,138 @@ class FlipPlanner:
         if not plan.ok:
             return FlipResult(False, plan.reason, plan.T_world_obj_intended, seconds_wall=time.perf_counter() - t0)
         truth = Truth(wc)
+        up0 = truth.object_up_axis()
+        run = self._execute(plan)
+        if run.stopped:
+            return FlipResult(False, run.stopped, plan.T_world_obj_intended, plan.arm, time.perf_counter() - t0,
+                              wc.data.time - sim0)
+        ok, why, rot, pos = evaluate_flip(truth, plan.T_world_obj_intended, wc.layout.table_top_z, up0)
+        return FlipResult(ok and not run.lost, run.lost or why, plan.T_world_obj_intended, plan.arm,
+                          time.perf_counter() - t0, wc.data.time - sim0, rot, pos)
+
+    def lift(self, grasp: Grasp | None = None, hold_s: float = 2.0) -> "LiftResult":
+        """Plan (:meth:`plan_lift`) and execute a grasp-lift-hold of ``grasp`` (None:
+        :func:`default_grasp`), then put the object back, open and retreat. Judged on the true
+        state: ok when the object rose at least half of ``LIFT_M`` and, at the end of the
+        ``hold_s`` seconds, is still up and has not moved in the hand (it moves with the hand).
+        When no plan exists nothing moves."""
+        if not (np.isfinite(hold_s) and hold_s >= 0):
+            raise ValueError(f"hold_s must be a number of seconds >= 0, got {hold_s}")
+        wc = self.wc
+        t0, sim0 = time.perf_counter(), wc.data.time
+        plan = self.plan_lift(grasp if grasp is not None else default_grasp(wc.obj, wc.believed_object_pose))
+        if not plan.ok:
+            return LiftResult(False, f"no collision-free plan: {plan.reason}", seconds_wall=time.perf_counter() - t0)
+        run = self._execute(plan, hold_s)
+        # held, then the guard stopped the release or the retreat: still a success (put_back False)
+        ok = not run.lost and run.lift_m >= 0.5 * LIFT_M and run.held_s >= hold_s - 1e-9
+        reason = "ok" if ok else run.lost or run.stopped
+        return LiftResult(ok, reason, run.lift_m, run.held_s, plan.arm, time.perf_counter() - t0,
+                          wc.data.time - sim0, run.drift_m, run.drift_deg, put_back=not run.stopped)
+
+    def _execute(self, plan: FlipPlan, hold_s: float = 0.0) -> "_Run":
+        """Park the other arm, open the hand, run the plan's segments (the "hold" segment for
+        ``hold_s`` seconds), watching the true object: when it slipped while lifting or dropped
+        while holding, the fingers open and the remaining carried segments are skipped (straight
+        to the retreat); a guarded segment that stops ends the execution there."""
+        wc = self.wc
+        truth = Truth(wc)
         arm = plan.arm
         fingers = wc.arms[arm].finger_geoms
-
-        def failed(reason: str) -> FlipResult:
-            return FlipResult(False, reason, plan.T_world_obj_intended, arm, time.perf_counter() - t0,
-                              wc.data.time - sim0)
-
+        out = _Run()
         run = wc.run_path(plan.park)
         if not run.ok:
-            return failed(f"parking the other arm: {run.reason}")
+            out.stopped = f"parking the other arm: {run.reason}"
+            return out
         if wc.finger_command(arm) < FINGER_OPEN:
             wc.run_joint_trajectory({}, fingers={arm: FINGER_OPEN}, settle_s=0.2, allow_touch=fingers)
-        z0, up0 = truth.object_pose()[2, 3], truth.object_up_axis()
-        reason = ""
+        z0 = truth.object_pose()[2, 3]
+
+        def let_go(reason: str) -> None:
+            out.lost = reason
+            wc.run_joint_trajectory({}, fingers={arm: FINGER_OPEN}, settle_s=0.4, guard=False)
+
         for seg in plan.segments:
-            if reason and seg.carry:
+            if out.lost and seg.carry:
                 continue  # the object was lost: skip to the release and retreat
+            if seg.name == "hold":
+                self._hold(arm, hold_s, z0, out)
+                if out.lost:
+                    let_go(out.lost)
+                continue
             run = wc.run_joint_trajectory({arm: seg.q}, peak_speed=seg.speed, settle_s=0.1, guard=not seg.carry,
                                           allow_touch=fingers)
             if not run.ok:
-                return failed(f"{seg.name}: {run.reason}")
+                out.stopped = f"{seg.name}: {run.reason}"
+                return out
             if seg.fingers is not None:
                 wc.run_joint_trajectory({}, fingers={arm: seg.fingers}, settle_s=0.4, guard=False)
-            if seg.name == "lift" and truth.object_pose()[2, 3] - z0 < 0.5 * LIFT_M:
-                reason = (f"the object slipped out of the grasp while lifting (rose "
-                          f"{100 * (truth.object_pose()[2, 3] - z0):.1f} cm)")
-                wc.run_joint_trajectory({}, fingers={arm: FINGER_OPEN}, settle_s=0.4, guard=False)
+            if seg.name == "lift":
+                out.lift_m = float(truth.object_pose()[2, 3] - z0)
+                if out.lift_m < 0.5 * LIFT_M:
+                    let_go(f"the object slipped while lifting: it rose {100 * out.lift_m:.1f} of "
+                           f"{100 * LIFT_M:.0f} cm")
         wc.step(0.5)
         mujoco.mj_forward(wc.model, wc.data)
-        ok, why, rot, pos = evaluate_flip(truth, plan.T_world_obj_intended, wc.layout.table_top_z, up0)
-        return FlipResult(ok and not reason, reason or why, plan.T_world_obj_intended, arm,
-                          time.perf_counter() - t0, wc.data.time - sim0, rot, pos)
+        return out
+
+    def _hold(self, arm: str, hold_s: float, z0: float, out: "_Run", check_s: float = 0.1) -> None:
+        """Hold still for ``hold_s`` seconds; every ``check_s`` the object must still be up (at
+        least half the lift) and where it was in the hand (1 cm, 10 degrees): ``out.held_s`` is
+        the time it stayed, ``out.lost`` the reason when it did not."""
+        wc = self.wc
+        truth = Truth(wc)
+
+        def in_hand() -> np.ndarray:
+            mujoco.mj_kinematics(wc.model, wc.data)
+            return geo.invert(site_pose(wc.data, wc.arms[arm].ee_site)) @ truth.object_pose()
+
+        T0, held = in_hand(), 0.0
+        while held < hold_s - 1e-9:
+            dt = min(check_s, hold_s - held)
+            wc.step(dt)
+            rot, pos = geo.pose_error(T0, in_hand())
+            out.drift_deg, out.drift_m = max(out.drift_deg, rot), max(out.drift_m, pos)
+            rise = float(truth.object_pose()[2, 3] - z0)
+            if rise < 0.5 * LIFT_M or pos > HOLD_DRIFT[0] or rot > HOLD_DRIFT[1]:
+                out.lost = (f"dropped while holding: after {held + dt:.1f} s the object was {100 * rise:.1f} cm up "
+                            f"and had moved {100 * pos:.1f} cm / {rot:.0f} deg in the hand")
+                out.held_s = held
+                return
+            held += dt
+        out.held_s = held
+
+
+@dataclass
+class _Run:
+    """What an execution of a plan saw (:meth:`FlipPlanner._execute`)."""
+
+    stopped: str = ""  # a guarded segment stopped (the arm holds where it stopped)
+    lost: str = ""  # the object slipped or dropped
+    lift_m: float = 0.0
+    held_s: float = 0.0
+    drift_m: float = 0.0  # largest motion of the object in the hand while held
+    drift_deg: float = 0.0
+
+
+@dataclass
+class LiftResult:
+    """Outcome of :meth:`FlipPlanner.lift` / ``Workcell.lift``, judged on the true state: ``ok``
+    when the object rose at least half of ``LIFT_M`` and stayed in the hand for ``hold_s``.
+    ``lift_m``: how far it rose; ``held_s``: how long it stayed; ``drift_m`` / ``drift_deg``: its
+    largest motion in the hand while held; ``put_back``: the lowering, release and retreat ran
+    without the touch guard stopping them."""
+
+    ok: bool
+    reason: str
+    lift_m: float = 0.0
+    held_s: float = 0.0
+    arm: str = ""
+    seconds_wall: float = 0.0
+    seconds_sim: float = 0.0
+    drift_m: float = 0.0
+    drift_deg: float = 0.0
+    put_back: bool = False
 
 
 def evaluate_flip(truth: Truth, T_intended: np.ndarray, table_z: float, up_before: np.ndarray,

@@ -88,6 +88,49 @@ REACH_MAP_VERSION = 4
 MAP_GIVE_UP_M = 0.04
 
 
+#: The faces an object can rest on, named by the side of its canonical frame that touches the
+#: table: (rotation that puts that face down, the object axis that then points down).
+RESTING_FACES: dict[str, tuple[tuple[str, float], tuple[float, float, float]]] = {
+    "upright": (("z", 0.0), (0.0, 0.0, -1.0)),
+    "upside_down": (("x", 180.0), (0.0, 0.0, 1.0)),
+    "side_+x": (("y", 90.0), (1.0, 0.0, 0.0)),
+    "side_-x": (("y", -90.0), (-1.0, 0.0, 0.0)),
+    "side_+y": (("x", -90.0), (0.0, 1.0, 0.0)),
+    "side_-y": (("x", 90.0), (0.0, -1.0, 0.0)),
+}
+SIDE_FACES: tuple[str, ...] = ("side_+x", "side_-x", "side_+y", "side_-y")
+#: Objects are put down this far above the table (then dropped onto it by the physics).
+PLACE_DROP_M = 0.002
+#: At rest: linear (m/s) and angular (rad/s) speed of the object below these.
+REST_SPEED = (0.005, 0.05)
+
+
+def face_rotation(face: str) -> np.ndarray:
+    """Rotation (3, 3) of the object frame that puts ``face`` (a key of :data:`RESTING_FACES`)
+    on the table, before any yaw."""
+    if face not in RESTING_FACES:
+        raise ValueError(f"unknown resting face {face!r}: choose from {', '.join(RESTING_FACES)}")
+    axis, deg = RESTING_FACES[face][0]
+    return Rotation.from_euler(axis, deg, degrees=True).as_matrix()
+
+
+def resting_face(T_world_obj: np.ndarray) -> str:
+    """The face (key of :data:`RESTING_FACES`) an object at ``T_world_obj`` rests on: the one
+    whose down axis is nearest the world's down direction."""
+    down_obj = geo.check_finite_pose(T_world_obj, "T_world_obj")[:3, :3].T @ np.array([0.0, 0.0, -1.0])
+    return max(RESTING_FACES, key=lambda f: float(np.dot(RESTING_FACES[f][1], down_obj)))
+
+
+def resting_pose(obj, face: str = "upright", yaw_deg: float = 0.0, offset_xy: tuple[float, float] = (0.0, 0.0),
+                 layout: Layout = DEFAULT_LAYOUT, drop_m: float = PLACE_DROP_M) -> np.ndarray:
+    """``T_world_obj`` (4, 4) of the object put down on ``face``, turned by ``yaw_deg`` about the
+    vertical and shifted by ``offset_xy`` from the table centre, its lowest mesh point ``drop_m``
+    above the table top (pure numpy; :meth:`Workcell.place_object` lets it settle)."""
+    R = Rotation.from_euler("z", yaw_deg, degrees=True).as_matrix() @ face_rotation(face)
+    low = float((np.asarray(obj.mesh.vertices) @ R.T)[:, 2].min())
+    return geo.make_pose(R, (offset_xy[0], offset_xy[1], layout.table_top_z + drop_m - low))
+
+
 def sample_pose_noise(rng: np.random.Generator, n: int | None = None, sigma_pos_m: float = SIGMA_POS_M,
                       sigma_rot_deg: float = SIGMA_ROT_DEG) -> np.ndarray:
     """Actuation-noise transforms: translation N(0, sigma_pos) per world axis, rotation vector
@@ -311,6 +354,55 @@ class Workcell:
         """``T_world_obj`` of the object standing upright at the table centre (before settling)."""
         R = Rotation.from_euler("z", self.placement_yaw_deg + yaw_deg, degrees=True).as_matrix()
         return geo.make_pose(R, object_rest_position(self.obj, self.layout) + np.array([*offset_xy, 0.0]))
+
+    def place_object(self, T_world_obj: np.ndarray, settle_s: float = 1.0, set_belief: bool = False,
+                     max_settle_s: float = 4.0) -> np.ndarray:
+        """Put the object at ``T_world_obj`` (its free joint, at rest), let it settle for
+        ``settle_s`` simulated seconds (longer, up to ``max_settle_s``, while it still moves) and
+        return its true resting pose (for the caller's evaluation: the robot does not know it).
+
+        Like a person putting the object down: the believed pose is left as it was unless
+        ``set_belief`` (then it is the resting pose: the "predetermined re-orientation by an
+        external manipulator" of the ActiveNeRF protocol). :func:`resting_pose` makes poses on
+        each face. Raises ``ValueError`` for a pose inside the table, off the table or overlapping
+        an arm (park the arms first: :meth:`reset`)."""
+        T = geo.check_finite_pose(T_world_obj, "T_world_obj")
+        R = T[:3, :3] if T.shape == (4, 4) else None
+        if R is None or not np.allclose(R.T @ R, np.eye(3), atol=1e-4) or np.linalg.det(R) < 0:
+            raise ValueError("T_world_obj must be one rigid 4x4 pose; build it with sim.workcell.resting_pose")
+        if not (settle_s >= 0 and max_settle_s >= settle_s):
+            raise ValueError(f"need 0 <= settle_s <= max_settle_s, got {settle_s} and {max_settle_s}")
+        pts = np.asarray(self.obj.mesh.vertices) @ R.T + T[:3, 3]
+        low = float(pts[:, 2].min()) - self.layout.table_top_z
+        if low < -0.002:
+            raise ValueError(f"that pose puts the object {-low * 1000:.0f} mm into the table: raise it so that its "
+                             "lowest point is on the table top (sim.workcell.resting_pose does)")
+        hx, hy = self.layout.table_half_size
+        if np.any(np.abs(pts[:, 0]) > hx) or np.any(np.abs(pts[:, 1]) > hy):
+            raise ValueError(f"that pose puts the object over the table's edge (table +-{hx} x +-{hy} m)")
+        qpos = self.data.qpos.copy()
+        qpos[self._obj_qpos:self._obj_qpos + 7] = free_joint_qpos(T)
+        dist, pair = self._checker.nearest(qpos, self._is_arm_geom, self._is_object_geom)
+        if dist < 0.002:
+            raise ValueError(f"that pose puts the object into an arm ({pair}): park the arms first (reset()) "
+                             "or place it elsewhere")
+        self.data.qpos[:] = qpos
+        self.data.qvel[self._obj_dof:self._obj_dof + 6] = 0.0
+        mujoco.mj_forward(self.model, self.data)
+        self.step(settle_s)
+        waited = settle_s
+        while waited < max_settle_s - 1e-9 and not self._object_at_rest():
+            self.step(min(0.25, max_settle_s - waited))
+            waited += 0.25
+        mujoco.mj_forward(self.model, self.data)
+        rest = self._true_object_pose()
+        if set_belief:
+            self._believed_obj = rest.copy()
+        return rest
+
+    def _object_at_rest(self) -> bool:
+        v = self.data.qvel[self._obj_dof:self._obj_dof + 6]
+        return bool(np.linalg.norm(v[:3]) < REST_SPEED[0] and np.linalg.norm(v[3:]) < REST_SPEED[1])
 
     @property
     def believed_object_pose(self) -> np.ndarray:
@@ -788,6 +880,21 @@ class Workcell:
         if self._flipper is None:
             self._flipper = FlipPlanner(self)
         result = self._flipper.flip(grasp)
+        self.active_arm = None
+        return result
+
+    def lift(self, grasp=None, hold_s: float = 2.0):
+        """Grasp the object (``flip.Grasp`` in the object frame, horizontal in the world at the
+        believed pose; None = the default lateral grasp for the face it rests on), lift it
+        ``flip.LIFT_M``, hold ``hold_s`` seconds, put it back, open, retreat. Returns a
+        ``flip.LiftResult`` judged on the true state (lifted by at least half the lift height
+        and still in the hand at the end of the hold); when no plan exists nothing moves
+        (``ok=False``, "no collision-free plan: ...")."""
+        if self._flipper is None:
+            from actnerf_lite.sim.flip import FlipPlanner
+
+            self._flipper = FlipPlanner(self)
+        result = self._flipper.lift(grasp, hold_s)
         self.active_arm = None
         return result
 
