@@ -32,6 +32,12 @@ Settings: :class:`actnerf_lite.configs.GraspConfig`.
 
 Departure: the reference height is mid-height, raised where the hand (pad centre at least 5 cm
 above the table, ``flip.MIN_GRASP_HEIGHT_M``) cannot go that low (the short Rubik's cube).
+
+Objects that do not stand upright (``up_obj``, the world's up direction in the object frame at the
+object's pose): the whole pipeline runs on the model seen in a gravity-aligned frame
+(:class:`GravityFrame`: z along ``up_obj``), so "lateral", "horizontal", the heights and the
+pruning rules are relative to gravity; the candidates, the cloud and the cameras are then turned
+back into the object frame, and each grasp carries ``up_obj`` (``flip.Grasp.up_obj``).
 """
 from __future__ import annotations
 
@@ -93,12 +99,18 @@ class GraspCandidate:
     opacity: float = float("nan")
     u_d: float = float("nan")
     score: float = float("nan")
-    height_offset: float = float("nan")  # z - reference height, m
+    height_offset: float = float("nan")  # height - reference height along ``up``, m
+    up: np.ndarray = field(default_factory=lambda: np.array([0.0, 0.0, 1.0]))  # the world's up, object frame
 
     def to_sim_grasp(self):
-        """The workcell's :class:`actnerf_lite.sim.flip.Grasp` (score carried along)."""
+        """The workcell's :class:`actnerf_lite.sim.flip.Grasp` (score and up direction carried along)."""
         return Grasp(self.center.copy(), self.closing_axis.copy(), float(self.width),
-                     float(self.score) if np.isfinite(self.score) else 0.0)
+                     float(self.score) if np.isfinite(self.score) else 0.0, up_obj=self.up.copy())
+
+    def rotated(self, R: np.ndarray) -> "GraspCandidate":
+        """The same candidate with its vectors turned by ``R`` (3, 3) (into another frame)."""
+        return replace(self, center=R @ self.center, closing_axis=R @ self.closing_axis, approach=R @ self.approach,
+                       contacts=self.contacts @ R.T, up=R @ self.up)
 
 
 @dataclass
@@ -119,6 +131,41 @@ class GraspResult:
     prune_counts: dict[str, int] = field(default_factory=dict)
     config: GraspConfig = field(default_factory=GraspConfig)
     plan: Any = None
+
+
+def gravity_rotation(up_obj) -> np.ndarray:
+    """``R_obj_g`` (3, 3): a frame g whose z is ``up_obj`` (the world's up in the object frame),
+    its x the object axis least aligned with it (made perpendicular). +z gives the identity, -z
+    the half turn about x."""
+    up = np.asarray(up_obj, float).reshape(3)
+    if not (np.all(np.isfinite(up)) and np.linalg.norm(up) > 1e-9):
+        raise ValueError(f"up_obj must be a finite, non-zero direction, got {up.tolist()}")
+    z = up / np.linalg.norm(up)
+    x = np.eye(3)[int(np.argmin(np.abs(z)))] if abs(z[2]) < 1 - 1e-12 else np.array([1.0, 0.0, 0.0])
+    x = x - (x @ z) * z
+    x /= np.linalg.norm(x)
+    return np.stack([x, np.cross(z, x), z], axis=1)
+
+
+class GravityFrame:
+    """A model seen in the gravity-aligned frame g of :func:`gravity_rotation` (points
+    ``x_obj = R_obj_g @ x_g``): ``render`` and ``render_rays`` take g-frame cameras and rays and
+    render the wrapped model (an ensemble or any learner with the same two calls)."""
+
+    def __init__(self, model, R_obj_g: np.ndarray) -> None:
+        self.model = model
+        self.R = np.asarray(R_obj_g, float)
+        self.half_size = model.half_size
+        self.device = getattr(model, "device", torch.device("cpu"))
+        self._R_t = torch.as_tensor(self.R, dtype=torch.float32, device=self.device)
+
+    def render(self, poses_g: np.ndarray, intr: Intrinsics, n_samples: int | None = None, **kwargs):
+        R4 = np.eye(4)
+        R4[:3, :3] = self.R
+        return self.model.render(R4 @ np.asarray(poses_g, float), intr, n_samples, **kwargs)
+
+    def render_rays(self, origins: torch.Tensor, dirs: torch.Tensor, n_samples: int | None = None, **kwargs):
+        return self.model.render_rays(origins @ self._R_t.T, dirs @ self._R_t.T, n_samples, **kwargs)
 
 
 def grasp_score(theta: np.ndarray | float, u_d: np.ndarray | float) -> np.ndarray:
@@ -291,11 +338,15 @@ def reference_height(mid: float, height: float) -> float:
     return max(mid, mid - height / 2 + MIN_GRASP_HEIGHT_M)
 
 
-def workcell_check(workcell) -> Callable[[Any], Any]:
+def workcell_check(workcell, primitive: str = "flip") -> Callable[[Any], Any]:
     """A feasibility test for :func:`best_grasp` / :func:`choose_feasible`: plans (without
-    executing) the flip of a ``flip.Grasp`` at the workcell's believed object pose and returns the
-    plan (``ok`` / ``reason``; when ok, ``T_world_obj_intended`` is the post-flip pose)."""
-    return FlipPlanner(workcell).plan
+    executing) the flip (``primitive="flip"``) or the grasp-lift-hold (``"lift"``) of a
+    ``flip.Grasp`` at the workcell's believed object pose and returns the plan (``ok`` /
+    ``reason``; when ok, ``T_world_obj_intended`` is the pose it leaves the object in)."""
+    planner = FlipPlanner(workcell)
+    if primitive not in ("flip", "lift"):
+        raise ValueError(f"unknown primitive {primitive!r}: choose 'flip' or 'lift'")
+    return planner.plan if primitive == "flip" else planner.plan_lift
 
 
 def choose_feasible(result: GraspResult, feasible: Callable[[Any], Any], max_checks: int | None = None) -> GraspResult:
@@ -321,17 +372,26 @@ def choose_feasible(result: GraspResult, feasible: Callable[[Any], Any], max_che
 
 
 def best_grasp(ensemble, config: GraspConfig | None = None, obj_height: float | None = None,
-               feasible: Callable[[Any], Any] | None = None) -> GraspResult:
+               feasible: Callable[[Any], Any] | None = None, up_obj=None) -> GraspResult:
     """Generate, measure, prune and score lateral grasps on a (partial) ensemble.
 
     Args:
-        ensemble: a :class:`~actnerf_lite.ensemble.NerfEnsemble` (object frame, z up).
+        ensemble: a :class:`~actnerf_lite.ensemble.NerfEnsemble` (object frame).
         config: sizes, threshold and threads (None: :class:`GraspConfig` defaults).
-        obj_height: the object's height if known (mid-height is then z = 0, the bbox centre);
-            None estimates mid-height and height from the model's point cloud.
+        obj_height: the object's height (along ``up_obj``) if known (mid-height is then the bbox
+            centre); None estimates mid-height and height from the model's point cloud.
         feasible: optional executability test (e.g. :func:`workcell_check`), see
             :func:`choose_feasible`: the best grasp is then the best one the robot can execute.
+        up_obj: the world's up direction in the object frame at the object's pose (e.g.
+            ``T_world_obj[2, :3]``); None: +z, the object upright. Candidates close
+            perpendicular to it, and heights and pruning are measured along it (module
+            docstring); ``z_ref`` and ``height`` of the result are along it too.
     """
+    if up_obj is not None:
+        R = gravity_rotation(up_obj)
+        if not np.allclose(R, np.eye(3)):
+            res = best_grasp(GravityFrame(ensemble, R), config, obj_height, None)
+            return _rotated_result(res, R, feasible)
     cfg = config if config is not None else GraspConfig()
     if obj_height is not None and not (np.isfinite(obj_height) and obj_height > 0):
         raise ValueError(f"obj_height must be a positive number of metres or None, got {obj_height}")
@@ -363,3 +423,18 @@ def best_grasp(ensemble, config: GraspConfig | None = None, obj_height: float | 
     result = GraspResult(best, kept, pruned, bool(best is not None and best.score >= cfg.threshold),
                          cfg.threshold, cloud, z_ref, height, counts, cfg)
     return choose_feasible(result, feasible) if feasible is not None else result
+
+
+def _rotated_result(res: GraspResult, R: np.ndarray, feasible: Callable[[Any], Any] | None) -> GraspResult:
+    """A gravity-frame :class:`GraspResult` turned into the object frame (``R`` = ``R_obj_g``),
+    then checked for feasibility."""
+    turn = {id(c): c.rotated(R) for c in res.candidates + [c for c, _ in res.pruned]}
+    cloud = res.cloud
+    if cloud is not None:
+        R4 = np.eye(4)
+        R4[:3, :3] = R
+        cloud = replace(cloud, points=cloud.points @ R.T, normals=cloud.normals @ R.T, cameras=R4 @ cloud.cameras)
+    out = replace(res, best=turn[id(res.best)] if res.best is not None else None,
+                  candidates=[turn[id(c)] for c in res.candidates],
+                  pruned=[(turn[id(c)], why) for c, why in res.pruned], cloud=cloud)
+    return choose_feasible(out, feasible) if feasible is not None else out
