@@ -196,3 +196,23 @@ def test_the_run_command_reports_a_line_per_iteration_and_json(tmp_path):
     assert again.returncode == 2 and "--resume" in again.stderr and "Traceback" not in again.stderr
     bad = subprocess.run(cmd[:4] + ["--object", "teapot"], capture_output=True, text=True, timeout=600)
     assert bad.returncode == 2 and "unknown object" in bad.stderr
+
+
+def test_activenerf_gets_the_protocols_external_flip_with_the_true_pose(tmp_path):
+    from actnerf_lite.configs import PlannerConfig
+
+    cfg = tiny(policy="activenerf", flip=True, iterations=2)
+    loop = ActiveLearningLoop(cfg, tmp_path / "r")
+    try:
+        loop.start()
+        rec = loop.step()  # the middle of min(iterations, 20): iteration 1 here
+        assert rec["flip"]["external"] and rec["flip"]["executed"]
+        T_true = loop.truth.object_pose()
+        assert T_true[2, 2] < -0.99  # upside down: its z axis points at the table
+        rot, pos = loop.truth.object_pose_error(loop.wc.believed_object_pose)
+        assert rot < 0.01 and pos < 1e-5  # the protocol gives ActiveNeRF the true pose
+        assert rec["cost"] >= PlannerConfig().flip_cost  # alpha_3, plus the view's move
+        assert "grasp" not in rec  # ActiveNeRF cannot grasp: no grasp check
+        assert loop.step().get("flip") is None  # one flip only
+    finally:
+        loop.close()
