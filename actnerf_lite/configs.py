@@ -174,7 +174,8 @@ class SweepConfig:
 
     ``rows``: the policies (Table I, budgets) or the uncertainty measures (Table II); None: all.
     ``use_ray``: send the runs to Ray (``address`` of a running cluster, None: a local one), else
-    they run one after another in this process.
+    they run one after another in this process. ``run_missing=False`` builds the tables from the
+    runs that have finished and runs nothing (a partial table, n per cell).
     """
 
     seeds: tuple[int, ...] = field(default_factory=lambda: fast_or((0, 1, 2), (0,)))
@@ -182,6 +183,7 @@ class SweepConfig:
     iterations: int = field(default_factory=lambda: LoopConfig().iterations)
     use_ray: bool = False
     address: str | None = None
+    run_missing: bool = True  # False: tabulate the finished runs only, run nothing
 
 
 @dataclass

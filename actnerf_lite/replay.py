@@ -147,6 +147,60 @@ def plot_psnr_runs(runs: dict[str, str | Path], path: str | Path | None = None):
     return fig
 
 
+def mean_curve(folders: list[str | Path], metric: str = "psnr") -> tuple[np.ndarray, np.ndarray, np.ndarray, int]:
+    """(iterations, mean, sd, runs) of a PSNR ``metric`` ("psnr", "psnr_exposed" or
+    "psnr_unexposed") over the finished runs among ``folders``, at the evaluation iterations they
+    share (a run stopped by a budget contributes up to its last one)."""
+    from actnerf_lite.runfolder import RunFolder
+
+    curves = []
+    for folder in folders:
+        if not RunFolder(folder).finished:
+            continue
+        _, records, _ = load_run(folder)
+        curves.append({r["iteration"]: r["psnr"][metric] for r in records if "psnr" in r})
+    if not curves:
+        return np.zeros(0), np.zeros(0), np.zeros(0), 0
+    its = sorted(set().union(*curves))
+    vals = [[c[i] for c in curves if i in c] for i in its]
+    keep = [n for n, v in enumerate(vals) if len(v) == len(curves)] or list(range(len(its)))
+    its = np.array([its[n] for n in keep])
+    return its, np.array([np.mean(vals[n]) for n in keep]), np.array([np.std(vals[n]) for n in keep]), len(curves)
+
+
+def plot_curves(panels: dict[str, dict[str, list[str | Path]]], metric: str = "psnr", title: str = "",
+                path: str | Path | None = None):
+    """One panel per key of ``panels`` (e.g. an object), one line per label in it: the mean
+    ``metric`` PSNR over its runs against the iteration, the band one sd over seeds (the paper's
+    Fig. 5 and 6). Returns the figure (saved to ``path`` when given)."""
+    import matplotlib.pyplot as plt
+
+    names = {"psnr": "PSNR, all validation views", "psnr_exposed": "PSNR, exposed views (camera above the centre)",
+             "psnr_unexposed": "PSNR, unexposed views (camera below the centre)"}
+    n = max(1, len(panels))
+    fig, axes = plt.subplots(1, n, figsize=(3.6 * n + 1.0, 3.6), squeeze=False)
+    for a, (panel, lines) in zip(axes[0], panels.items()):
+        for k, (label, folders) in enumerate(lines.items()):
+            it, mean, sd, runs = mean_curve(folders, metric)
+            if runs == 0:
+                continue
+            a.plot(it, mean, "-o", ms=3, c=f"C{k}", label=f"{label} (n={runs})")
+            a.fill_between(it, mean - sd, mean + sd, color=f"C{k}", alpha=0.15, lw=0)
+        a.set_title(panel)
+        a.set_xlabel("iteration")
+        a.grid(alpha=0.3)
+        if a.lines:
+            a.legend(fontsize=7)
+        else:
+            a.text(0.5, 0.5, "no finished runs yet", ha="center", va="center", transform=a.transAxes)
+    axes[0][0].set_ylabel(f"{names.get(metric, metric)} (dB)")
+    fig.suptitle(title or names.get(metric, metric))
+    fig.tight_layout()
+    if path is not None:
+        fig.savefig(path, dpi=110)
+    return fig
+
+
 def embed_page(path: str | Path, height: int = 520):
     """An HTML page (e.g. replay.html) embedded in a notebook cell as an iframe that carries the
     page itself (``srcdoc``), so the saved notebook still shows it without a server."""

@@ -204,3 +204,24 @@ class RunFolder:
 def run_name(object_name: str, policy: str, flip: bool, seed: int) -> str:
     """``<object>_<policy>[_flip]_s<seed>``."""
     return f"{object_name}_{policy}{'_flip' if flip else ''}_s{seed}"
+
+
+#: The files of a run folder that its tables and curves are built from (a few kB).
+SUMMARY_FILES: tuple[str, ...] = ("config.json", "iterations.jsonl", "metrics.json", "curves.png")
+
+
+def export_summaries(src_root: str | Path, dst_root: str | Path) -> list[Path]:
+    """Copy the summary files (:data:`SUMMARY_FILES`) of every finished run under ``src_root``
+    to ``dst_root``: a results set small enough to share or commit, from which ``reproduce
+    ... --no-run`` rebuilds the tables and figures (models and captures stay behind)."""
+    out = []
+    for src in sorted(Path(src_root).iterdir()):
+        if not (src / "metrics.json").exists():
+            continue
+        dst = Path(dst_root) / src.name
+        dst.mkdir(parents=True, exist_ok=True)
+        for name in SUMMARY_FILES:
+            if (src / name).exists():
+                shutil.copy2(src / name, dst / name)
+        out.append(dst)
+    return out

@@ -87,7 +87,8 @@ def _mean_sd(values: Sequence[float]) -> tuple[float, float, int]:
 
 def summarise(cells: dict[tuple[str, str], list[dict]], rows: Sequence[str], objects: Sequence[str]) -> dict:
     """{row: {object or "total": {metric: (mean, sd, n)}}}; the total averages each seed's runs
-    over the objects it has, then takes mean and sd over seeds."""
+    over the objects (seeds that lack an object's run are left out of it), then takes mean and sd
+    over seeds."""
     out: dict[str, dict[str, dict[str, tuple[float, float, int]]]] = {}
     for row in rows:
         out[row] = {}
@@ -99,7 +100,8 @@ def summarise(cells: dict[tuple[str, str], list[dict]], rows: Sequence[str], obj
                 s = per_seed.setdefault(m["_seed"], {k: [] for k in METRICS})
                 for k in METRICS:
                     s[k].append(m[k])
-        out[row]["total"] = {k: _mean_sd([np.mean(s[k]) for s in per_seed.values()]) for k in METRICS}
+        complete = [s for s in per_seed.values() if len(s[METRICS[0]]) == len(objects)]  # every object run
+        out[row]["total"] = {k: _mean_sd([np.mean(s[k]) for s in complete]) for k in METRICS}
         out[row]["total"]["runs"] = sum(len(cells.get((row, o), [])) for o in objects)
     return out
 
@@ -109,10 +111,16 @@ def _fmt(cell: tuple[float, float, int]) -> str:
     return "—" if n == 0 else f"{mean:.1f} ± {sd:.1f}"
 
 
-def _paper(paper: dict | None, obj: str, k: int) -> str:
-    if paper is None or obj not in paper:
+def _paper(paper: dict | None, obj: str, k: int, objects: Sequence[str] = ()) -> str:
+    """The paper's value in brackets; its total is the paper's mean over the objects shown (its
+    own "total" column when all five are)."""
+    if paper is None:
         return ""
-    return f" ({paper[obj][k]:.1f})"
+    if obj == "total" and objects and set(objects) != set(paper) - {"total"}:
+        if not all(o in paper for o in objects):
+            return ""
+        return f" ({np.mean([paper[o][k] for o in objects]):.1f})"
+    return f" ({paper[obj][k]:.1f})" if obj in paper else ""
 
 
 def section_rows(summary: dict, section: str, rows: Sequence[str], objects: Sequence[str], paper_table: dict,
@@ -126,8 +134,8 @@ def section_rows(summary: dict, section: str, rows: Sequence[str], objects: Sequ
         paper = paper_table.get(section, {}).get(paper_key(row))
         r = {"section": SECTIONS[section], "row": row, "runs": s["total"]["runs"]}
         for obj in list(objects) + ["total"]:
-            r[f"{obj} PSNR"] = _fmt(s[obj]["psnr"]) + _paper(paper, obj, 0)
-            r[f"{obj} F*"] = _fmt(s[obj]["fscore10"]) + _paper(paper, obj, 2)
+            r[f"{obj} PSNR"] = _fmt(s[obj]["psnr"]) + _paper(paper, obj, 0, objects)
+            r[f"{obj} F*"] = _fmt(s[obj]["fscore10"]) + _paper(paper, obj, 2, objects)
         tot = s["total"]
         r["total PSNR exposed / unexposed"] = f"{_fmt(tot['psnr_exposed'])} / {_fmt(tot['psnr_unexposed'])}"
         if row == ours_row:
@@ -201,7 +209,7 @@ def reproduce(name: str, sections: Sequence[str], objects: Sequence[str] | None 
     out = Path(out_dir)
     root = out / "runs"
     per_section = {s: section_configs(s, objects, rows, seeds, base, by) for s in sections}
-    if run:
+    if run and cfg.run_missing:
         run_many([c for cfgs in per_section.values() for c in cfgs], root, use_ray=cfg.use_ray, address=cfg.address)
     paper = PAPER_TABLE1 if by == "policy" else PAPER_TABLE2
     key = (lambda r: r) if by == "policy" else (lambda r: _PAPER_MEASURE[r])
@@ -219,9 +227,78 @@ def reproduce(name: str, sections: Sequence[str], objects: Sequence[str] | None 
             f"{base.image_size} px, {base.members} members; cells: mean ± sd over seeds, the paper's value in "
             "brackets; F* = F-score x 10, tau 2.5 mm; ActiveNeRF's flip is the protocol's external one, with "
             "the true pose). Runs: `" + str(root) + "`.")
+    if name == "table1" and {"iterations_noflip", "iterations_flip"} <= set(per_section):
+        blocks.append(("Unexposed PSNR gain of the flip, ours (the paper's Fig. 6 point)",
+                       flip_gain_rows(per_section, root, objects)))
     md = write_markdown(blocks, out / f"{name}.md", name, note)
     csv = write_csv(summaries, out / f"{name}.csv")
-    return {"markdown": str(md), "csv": str(csv), "runs_finished": n_done, "runs": n_all, "summary": summaries}
+    figures = save_figures(name, per_section, root, out, row_of)
+    return {"markdown": str(md), "csv": str(csv), "figures": figures, "runs_finished": n_done, "runs": n_all,
+            "summary": summaries}
+
+
+def paired_gain(with_flip: dict[int, float], without_flip: dict[int, float]) -> tuple[float, float, int]:
+    """Mean and sd (over seeds) of ``with_flip[seed] - without_flip[seed]`` for the seeds both
+    have, and their number: the same seed gives both runs the same start, so the pair isolates
+    the flip."""
+    seeds = sorted(set(with_flip) & set(without_flip))
+    return _mean_sd([with_flip[s] - without_flip[s] for s in seeds])
+
+
+def flip_gain_rows(per_section: dict[str, list[LoopConfig]], root: Path, objects: Sequence[str]) -> list[dict]:
+    """Per object: ours' unexposed PSNR with and without grasping (mean ± sd over seeds) and the
+    paired gain."""
+    rows = []
+    for obj in objects:
+        vals = {}
+        for section in ("iterations_flip", "iterations_noflip"):
+            vals[section] = {}
+            for cfg in per_section[section]:
+                if cfg.object == obj and cfg.policy == "ours" and cfg.measure == "rgb":
+                    m = _metrics(cfg, root)
+                    if m is not None:
+                        vals[section][cfg.seed] = m["psnr_unexposed"]
+        gain = paired_gain(vals["iterations_flip"], vals["iterations_noflip"])
+        rows.append({"section": "fig6", "object": obj,
+                     "unexposed PSNR with flip": _fmt(_mean_sd(list(vals["iterations_flip"].values()))),
+                     "without flip": _fmt(_mean_sd(list(vals["iterations_noflip"].values()))),
+                     "gain (paired by seed)": "—" if gain[2] == 0 else f"{gain[0]:+.1f} ± {gain[1]:.1f} dB",
+                     "seeds": gain[2]})
+    return rows
+
+
+def curve_panels(configs: Sequence[LoopConfig], root: str | Path, row_of) -> dict[str, dict[str, list[Path]]]:
+    """{object: {row: run folders}} of a section's runs (for :func:`actnerf_lite.replay.plot_curves`)."""
+    from actnerf_lite.loop import default_run_dir
+
+    panels: dict[str, dict[str, list[Path]]] = {}
+    for cfg in configs:
+        panels.setdefault(cfg.object, {}).setdefault(row_of(cfg), []).append(default_run_dir(cfg, root))
+    return panels
+
+
+def save_figures(name: str, per_section: dict[str, list[LoopConfig]], root: Path, out: Path, row_of) -> list[str]:
+    """PSNR against the iteration per row and object for each section (the paper's Fig. 5),
+    and for Table I the unexposed PSNR of ours with and without grasping (Fig. 6); PNG files in
+    ``out``."""
+    import matplotlib.pyplot as plt
+
+    from actnerf_lite.replay import plot_curves
+
+    paths = []
+    for section, cfgs in per_section.items():
+        path = out / f"{name}_{section}.png"
+        fig = plot_curves(curve_panels(cfgs, root, row_of), "psnr", f"{name}: {SECTIONS[section]}", path)
+        plt.close(fig)
+        paths.append(str(path))
+    if {"iterations_noflip", "iterations_flip"} <= set(per_section) and name == "table1":
+        ours = [c for s in ("iterations_flip", "iterations_noflip") for c in per_section[s] if c.policy == "ours"]
+        panels = curve_panels(ours, root, lambda c: "ours with flip" if c.flip else "ours without flip")
+        path = out / f"{name}_unexposed_flip_vs_noflip.png"
+        fig = plot_curves(panels, "psnr_unexposed", "unexposed PSNR (the underside) with and without the flip", path)
+        plt.close(fig)
+        paths.append(str(path))
+    return paths
 
 
 def table1(objects: Sequence[str] | None = None, config: SweepConfig | None = None, out_dir: str | Path = "results",

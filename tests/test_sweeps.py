@@ -93,3 +93,16 @@ def test_a_bad_row_name_is_refused_before_anything_runs(tmp_path):
     with pytest.raises(ValueError, match="unknown policies nerfy"):
         table1(objects=("rubiks",), config=SweepConfig(rows=("nerfy",)), out_dir=tmp_path)
     assert not (tmp_path / "runs").exists()
+
+
+def test_summaries_rebuild_the_same_table_without_running(tmp_path):
+    from actnerf_lite.runfolder import export_summaries
+
+    cfg = SweepConfig(seeds=(0,), iterations=1, rows=("random",))
+    first = table1(objects=("rubiks",), config=cfg, out_dir=tmp_path / "full", base=tiny())
+    export_summaries(tmp_path / "full" / "runs", tmp_path / "slim" / "runs")
+    assert not list((tmp_path / "slim").rglob("*.pt"))  # models and captures stay behind
+    again = table1(objects=("rubiks",), config=replace(cfg, run_missing=False), out_dir=tmp_path / "slim",
+                   base=tiny())
+    assert again["summary"] == first["summary"] and again["runs_finished"] == 2
+    assert (tmp_path / "slim" / "table1_unexposed_flip_vs_noflip.png").stat().st_size > 0

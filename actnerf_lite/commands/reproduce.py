@@ -47,6 +47,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                        help="run on Ray: a running cluster's ADDRESS (e.g. auto or ray://host:10001), or a local "
                             "Ray with one worker per core when no address is given (default: one run after "
                             "another in this process)")
+    sweep.add_argument("--no-run", action="store_true",
+                       help="run nothing: tabulate the runs under OUT/runs that have finished (a partial table)")
     t3 = parser.add_argument_group("table3")
     t3.add_argument("--cases", type=int, default=None,
                     help=f"cases per object ({default_text(Table3Config, 'n_cases')})")
@@ -60,8 +62,11 @@ def _config(args: argparse.Namespace, config_cls: type):
              "rows": tuple(rows) if rows else None, "iterations": args.iterations}
     if args.ray is not None:
         given.update(use_ray=True, address=args.ray or None)
+    if args.no_run:
+        given["run_missing"] = False
     flags = {"n_cases": "--cases", "seed": "--seed", "seeds": "--seeds", "iterations": "--iterations",
-             "use_ray": "--ray", "address": "--ray", "rows": "--measures" if args.table == "table2" else "--policies"}
+             "use_ray": "--ray", "address": "--ray", "run_missing": "--no-run",
+             "rows": "--measures" if args.table == "table2" else "--policies"}
     names = {f.name for f in fields(config_cls)}
     unused = sorted({flags[k] for k, v in given.items() if v is not None and k not in names})
     wrong_rows = args.measures if args.table != "table2" else args.policies
