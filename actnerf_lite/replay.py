@@ -8,6 +8,8 @@ surface (marching cubes of the final model) at the object's believed pose.
 """
 from __future__ import annotations
 
+import contextlib
+import io
 import json
 from pathlib import Path
 from typing import Sequence
@@ -22,16 +24,15 @@ def flip_iterations(records: Sequence[dict]) -> list[int]:
 
 def save_curves(records: Sequence[dict], path: str | Path, title: str = "", budget: float | None = None) -> Path:
     """PSNR (total, exposed, unexposed) of the evaluated iterations and the cumulative cost of
-    every iteration; dashed lines mark flips. Returns the path."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    every iteration; dashed lines mark flips. Returns the path. (A figure of its own, off pyplot,
+    so that a run inside a notebook leaves the notebook's plotting alone.)"""
+    from matplotlib.figure import Figure
 
     path = Path(path)
     ev = [r for r in records if "psnr" in r]
     it = [r["iteration"] for r in ev]
-    fig, ax = plt.subplots(1, 2, figsize=(11, 4))
+    fig = Figure(figsize=(11, 4))
+    ax = fig.subplots(1, 2)
     for key, label, style in (("psnr", "total", "-o"), ("psnr_exposed", "exposed (camera above the centre)", "-s"),
                               ("psnr_unexposed", "unexposed (camera below the centre)", "-^")):
         ax[0].plot(it, [r["psnr"][key] for r in ev], style, label=label)
@@ -58,7 +59,6 @@ def save_curves(records: Sequence[dict], path: str | Path, title: str = "", budg
         fig.suptitle(title)
     fig.tight_layout()
     fig.savefig(path, dpi=110)
-    plt.close(fig)
     return path
 
 
@@ -76,7 +76,9 @@ def save_replay(loop, path: str | Path, mesh=None, fps: float = 10.0) -> Path:
     data.qpos[:] = frames[0] if frames else wc.data.qpos
     mujoco.mj_kinematics(wc.model, data)
     cams, iters = _training_cameras(loop)
-    with SceneViewer(wc.model, data, camera=np.array([0.95, -1.1, 1.2])) as viewer:
+    with contextlib.redirect_stdout(io.StringIO()):  # meshcat announces its (temporary) server's URL
+        viewer = SceneViewer(wc.model, data, camera=np.array([0.95, -1.1, 1.2]))
+    with viewer:
         if len(cams):
             viewer.show_frustums(cams, wc.intr, colors=iters.astype(float), scale=0.06)
         if mesh is not None and len(getattr(mesh, "faces", [])):
@@ -175,10 +177,14 @@ def plot_curves(panels: dict[str, dict[str, list[str | Path]]], metric: str = "p
     Fig. 5 and 6). Returns the figure (saved to ``path`` when given)."""
     import matplotlib.pyplot as plt
 
+    from matplotlib.ticker import MaxNLocator
+
     names = {"psnr": "PSNR, all validation views", "psnr_exposed": "PSNR, exposed views (camera above the centre)",
              "psnr_unexposed": "PSNR, unexposed views (camera below the centre)"}
+    short = {"psnr": "PSNR, all views (dB)", "psnr_exposed": "PSNR, exposed views (dB)",
+             "psnr_unexposed": "PSNR, unexposed views (dB)"}
     n = max(1, len(panels))
-    fig, axes = plt.subplots(1, n, figsize=(3.6 * n + 1.0, 3.6), squeeze=False)
+    fig, axes = plt.subplots(1, n, figsize=(max(6.5, 3.6 * n + 1.0), 3.8), squeeze=False)
     for a, (panel, lines) in zip(axes[0], panels.items()):
         for k, (label, folders) in enumerate(lines.items()):
             it, mean, sd, runs = mean_curve(folders, metric)
@@ -188,12 +194,13 @@ def plot_curves(panels: dict[str, dict[str, list[str | Path]]], metric: str = "p
             a.fill_between(it, mean - sd, mean + sd, color=f"C{k}", alpha=0.15, lw=0)
         a.set_title(panel)
         a.set_xlabel("iteration")
+        a.xaxis.set_major_locator(MaxNLocator(integer=True))
         a.grid(alpha=0.3)
         if a.lines:
             a.legend(fontsize=7)
         else:
             a.text(0.5, 0.5, "no finished runs yet", ha="center", va="center", transform=a.transAxes)
-    axes[0][0].set_ylabel(f"{names.get(metric, metric)} (dB)")
+    axes[0][0].set_ylabel(short.get(metric, f"{metric} (dB)"))
     fig.suptitle(title or names.get(metric, metric))
     fig.tight_layout()
     if path is not None:

@@ -219,7 +219,10 @@ def reproduce(name: str, sections: Sequence[str], objects: Sequence[str] | None 
     for s, cfgs in per_section.items():
         summary = summarise(aggregate(cfgs, root, row_of), rows, objects)
         summaries[s] = summary
-        blocks.append((SECTIONS[s], section_rows(summary, s, rows, objects, paper, key, ours)))
+        n = base.iterations
+        heading = SECTIONS[s] if n == 20 else SECTIONS[s].replace(
+            "20 iterations", f"{n} iteration{'s' * (n != 1)} (the paper's numbers: 20)")
+        blocks.append((heading, section_rows(summary, s, rows, objects, paper, key, ours)))
     out.mkdir(parents=True, exist_ok=True)
     n_done = sum(summaries[s][r]["total"]["runs"] for s in sections for r in rows)
     n_all = sum(len(c) for c in per_section.values())

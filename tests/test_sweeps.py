@@ -41,7 +41,8 @@ def test_table1_has_every_policy_both_sections_and_the_papers_numbers(tmp_path):
     md = (tmp_path / "table1.md").read_text()
     for policy in POLICY_NAMES:
         assert f"| {policy} |" in md
-    for section in ("20 iterations without grasping", "20 iterations with grasping"):
+    for section in ("1 iteration (the paper's numbers: 20) without grasping",
+                    "1 iteration (the paper's numbers: 20) with grasping"):
         assert section in md, md[:400]
     # the paper's Rubik's-cube PSNR of ours with grasping is printed beside ours
     assert f"({PAPER_TABLE1['iterations_flip']['ours']['rubiks'][0]:.1f})" in md
