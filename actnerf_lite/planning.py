@@ -78,6 +78,13 @@ def move_cost(T_from_cam: np.ndarray, T_to_cam: np.ndarray, alpha_1: float = ALP
     return float(move_costs(T_from_cam, T_to_cam, alpha_1, alpha_2)[0])
 
 
+def within_budget(spent: float, planned: float, budget: float | None) -> bool:
+    """Whether an action of cost ``planned`` (its Gamma, eq. 8: the move, plus alpha_3 for a Flip)
+    still fits a run that has spent ``spent`` of ``budget`` (None: no budget; paper V-C). A run stops
+    BEFORE the first action that does not fit; one that lands exactly on the budget fits."""
+    return budget is None or spent + planned <= budget + 1e-12
+
+
 # ---------------------------------------------------------------------------------- robot
 @dataclass
 class RobotState:

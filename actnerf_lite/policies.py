@@ -120,12 +120,17 @@ class FurthestPolicy(_Baseline):
             raise ValueError("the dataset is empty: the furthest-view policy needs previous views")
         T_world_obj, flip = self._object_pose(robot_state)
         T = self._candidates(dataset, robot_state, rng, T_world_obj)
-        dirs = (invert(T_world_obj)[None] @ T)[:, :3, 3]
-        seen = dataset.poses[:, :3, 3]
-        mean_angle = angle_between_deg(dirs[:, None, :], seen[None, :, :]).mean(1)
-        order = np.argsort(-mean_angle, kind="stable")
+        order = furthest_order((invert(T_world_obj)[None] @ T)[:, :3, 3], dataset.poses[:, :3, 3])
         return self._action(robot_state, T[order], T_world_obj, flip, t0,
                             {"sampled": self.n_samples, "reachable": len(T)})
+
+
+def furthest_order(dirs: np.ndarray, seen: np.ndarray) -> np.ndarray:
+    """The furthest-view rule: indices of the candidate directions ``dirs`` (M, 3), seen from the
+    object, by decreasing mean angle to the seen directions ``seen`` (N, 3) (ties in sample order).
+    Neither needs unit length. (M,) int."""
+    mean_angle = angle_between_deg(np.asarray(dirs, float)[:, None, :], np.asarray(seen, float)[None, :, :]).mean(1)
+    return np.argsort(-mean_angle, kind="stable")
 
 
 #: The policies :func:`make_policy` builds, by name (ActiveNeRF and FisherRF, in their own
