@@ -217,6 +217,41 @@ def jerk_unclipped(q0, q1, s):
     return q0 + (q1 - q0) * (10 * s ** 3 - 15 * s ** 4 + 6 * s ** 5)
 
 
+def view_first(seen, candidates, rng):
+    return 0  # the candidates come in random order: this is the random rule
+
+
+def view_random(seen, candidates, rng):
+    return int(rng.integers(len(candidates)))
+
+
+def view_nearest(seen, candidates, rng):
+    cos = np.clip(candidates @ seen.T, -1, 1)
+    return int(np.argmin(np.arccos(cos).mean(1)))
+
+
+def _budget(move_costs, flips, alpha_3, budget, fits):
+    spent, n = 0.0, 0
+    for move, flip in zip(move_costs, flips):
+        gamma = move + alpha_3 * flip
+        if not fits(spent, gamma, budget):
+            break
+        spent, n = spent + gamma, n + 1
+    return n, spent
+
+
+def budget_after_exceeding(move_costs, flips, alpha_3, budget):
+    return _budget(move_costs, flips, alpha_3, budget, lambda spent, gamma, b: spent <= b)
+
+
+def budget_no_alpha_3(move_costs, flips, alpha_3, budget):
+    return _budget(move_costs, flips, 0.0, budget, lambda spent, gamma, b: spent + gamma <= b)
+
+
+def budget_strict(move_costs, flips, alpha_3, budget):
+    return _budget(move_costs, flips, alpha_3, budget, lambda spent, gamma, b: spent + gamma < b)
+
+
 WRONG = [
     ("compositing_weights", weights_no_transmittance, "transmittance is missing"),
     ("compositing_weights", weights_inclusive, "includes sample i itself"),
@@ -253,6 +288,12 @@ WRONG = [
     ("look_at", look_rolled, "rolled"),
     ("min_jerk", jerk_cubic, "cubic"),
     ("min_jerk", jerk_unclipped, "clipped"),
+    ("choose_view", view_first, "no better than random"),
+    ("choose_view", view_random, "no better than random"),
+    ("choose_view", view_nearest, "NEAREST view"),
+    ("steps_within_budget", budget_after_exceeding, "stops BEFORE the action"),
+    ("steps_within_budget", budget_no_alpha_3, "costs alpha_3 on top of its move"),
+    ("steps_within_budget", budget_strict, "exactly on the budget"),
 ]
 
 
@@ -298,5 +339,28 @@ def test_at_least_two_exercises_per_notebook():
     per = {}
     for e in EXERCISES.values():
         per[e.notebook] = per.get(e.notebook, 0) + 1
-    assert set(per) >= {"01", "02", "03", "04", "05", "06", "07"}
+    assert set(per) >= {"01", "02", "03", "04", "05", "06", "07", "08"}
     assert min(per.values()) >= 2
+
+
+# ------------------------------------------------------- the kit's functions the 08 checks use
+def test_furthest_order_by_mean_angle():
+    """Seen: +z and +x. Mean angles (closed form): -z 135, (-1, -1, -1) arccos(-1/sqrt 3) = 125.3,
+    +y 90, (+x+z)/sqrt 2 45 deg; a tie (+y twice) stays in sample order."""
+    from actnerf_lite.policies import furthest_order
+
+    seen = np.array([[0.0, 0.0, 1.0], [2.0, 0.0, 0.0]])  # lengths do not matter
+    cand = np.array([[1.0, 0.0, 1.0], [0.0, 1.0, 0.0], [0.0, 0.0, -1.0], [-1.0, -1.0, -1.0], [0.0, 3.0, 0.0]])
+    assert furthest_order(cand, seen).tolist() == [2, 3, 1, 4, 0]
+
+
+def test_within_budget_stops_before_and_lands_exactly():
+    from actnerf_lite.planning import within_budget
+
+    assert within_budget(1.5, 0.5, 2.0)  # lands exactly on the budget: taken
+    assert not within_budget(1.5, 0.5 + 1e-9, 2.0)
+    assert within_budget(0.1 + 0.2, 0.3, 0.6)  # 0.6000000000000001: rounding does not stop a run
+    assert within_budget(1e6, 1.0, None)  # no budget
+    n, spent = EXERCISES["steps_within_budget"].reference(np.array([0.25, 0.5, 0.25, 1.0]),
+                                                          np.array([False, True, False, False]), 1.0, 2.0)
+    assert (n, spent) == (3, 2.0)  # 0.25, the flip (alpha_3 1 + its move 0.5), 0.25 lands on 2.0; 1.0 does not fit
