@@ -1159,7 +1159,7 @@ EXERCISES: dict[str, Exercise] = {e.name: e for e in (
              "of the candidate furthest from them (e.g. the largest mean angle)",
              check_choose_view, _ref_choose_view),
     Exercise("steps_within_budget", "08", "the cost budget (eq. 8, paper V-C)",
-             "for each action: gamma = move + alpha_3 if flip; stop BEFORE it when spent + gamma > budget; "
+             "for each action: gamma = its move, plus alpha_3 for a flip; stop BEFORE it when spent + gamma > budget; "
              "return (actions taken, spent)",
              check_steps_within_budget, _ref_steps_within_budget),
 )}
