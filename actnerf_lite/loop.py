@@ -249,7 +249,7 @@ class ActiveLearningLoop:
 
     def step(self) -> dict:
         """One iteration: grasp check, decision, execution, training, evaluation."""
-        from actnerf_lite.planning import RobotState
+        from actnerf_lite.planning import RobotState, within_budget
 
         cfg = self.cfg
         k = self.iteration + 1
@@ -271,7 +271,7 @@ class ActiveLearningLoop:
             action = self.policy.choose(self.learner, self.dataset, state, self.intr, self.rng)
         rec.update(self._action_columns(action))
         planned = float(action.Gamma)
-        if cfg.budget is not None and self.cost + planned > cfg.budget + 1e-12:
+        if not within_budget(self.cost, planned, cfg.budget):
             self.stop_reason = "budget"
             self._it_seconds = {p: 0.0 for p in PHASES}
             return {"iteration": k, "stopped": "budget", "planned_cost": planned, "cumulative_cost": self.cost}

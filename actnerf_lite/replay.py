@@ -176,7 +176,6 @@ def plot_curves(panels: dict[str, dict[str, list[str | Path]]], metric: str = "p
     ``metric`` PSNR over its runs against the iteration, the band one sd over seeds (the paper's
     Fig. 5 and 6). Returns the figure (saved to ``path`` when given)."""
     import matplotlib.pyplot as plt
-
     from matplotlib.ticker import MaxNLocator
 
     names = {"psnr": "PSNR, all validation views", "psnr_exposed": "PSNR, exposed views (camera above the centre)",

@@ -85,23 +85,29 @@ def _mean_sd(values: Sequence[float]) -> tuple[float, float, int]:
     return float(v.mean()), float(v.std(ddof=0)), len(v)
 
 
+def seed_total(values: dict[int, dict[str, float]], objects: Sequence[str]) -> tuple[float, float, int]:
+    """A table's "total" cell from ``values[seed][object]``: each seed's mean over the objects,
+    then mean and sd (population, ddof 0) over the seeds that have every object (a seed missing
+    one would compare a different set of objects), and their number."""
+    complete = [v for v in values.values() if all(o in v and np.isfinite(v[o]) for o in objects)]
+    return _mean_sd([float(np.mean([v[o] for o in objects])) for v in complete])
+
+
 def summarise(cells: dict[tuple[str, str], list[dict]], rows: Sequence[str], objects: Sequence[str]) -> dict:
-    """{row: {object or "total": {metric: (mean, sd, n)}}}; the total averages each seed's runs
-    over the objects (seeds that lack an object's run are left out of it), then takes mean and sd
-    over seeds."""
+    """{row: {object or "total": {metric: (mean, sd, n)}}}: per object, mean and sd over seeds;
+    the total by :func:`seed_total`."""
     out: dict[str, dict[str, dict[str, tuple[float, float, int]]]] = {}
     for row in rows:
         out[row] = {}
-        per_seed: dict[int, dict[str, list[float]]] = {}
         for obj in objects:
-            runs = cells.get((row, obj), [])
-            out[row][obj] = {k: _mean_sd([m[k] for m in runs]) for k in METRICS}
-            for m in runs:
-                s = per_seed.setdefault(m["_seed"], {k: [] for k in METRICS})
-                for k in METRICS:
-                    s[k].append(m[k])
-        complete = [s for s in per_seed.values() if len(s[METRICS[0]]) == len(objects)]  # every object run
-        out[row]["total"] = {k: _mean_sd([np.mean(s[k]) for s in complete]) for k in METRICS}
+            out[row][obj] = {k: _mean_sd([m[k] for m in cells.get((row, obj), [])]) for k in METRICS}
+        out[row]["total"] = {}
+        for k in METRICS:
+            values: dict[int, dict[str, float]] = {}
+            for obj in objects:
+                for m in cells.get((row, obj), []):
+                    values.setdefault(m["_seed"], {})[obj] = m[k]
+            out[row]["total"][k] = seed_total(values, objects)
         out[row]["total"]["runs"] = sum(len(cells.get((row, o), [])) for o in objects)
     return out
 

@@ -252,6 +252,40 @@ def budget_strict(move_costs, flips, alpha_3, budget):
     return _budget(move_costs, flips, alpha_3, budget, lambda spent, gamma, b: spent + gamma < b)
 
 
+def total_pooled(values, objects):
+    full = [v for v in values.values() if all(o in v for o in objects)]
+    pooled = [v[o] for v in full for o in objects]
+    return np.mean(pooled), np.std(pooled), len(full)
+
+
+def total_incomplete_seeds(values, objects):
+    per_seed = [np.mean([v[o] for o in objects if o in v]) for v in values.values()]
+    return np.mean(per_seed), np.std(per_seed), len(per_seed)
+
+
+def total_ddof1(values, objects):
+    per_seed = [np.mean([v[o] for o in objects]) for v in values.values() if all(o in v for o in objects)]
+    return np.mean(per_seed), np.std(per_seed, ddof=1), len(per_seed)
+
+
+def gain_unpaired(with_flip, without_flip):  # right sd, but the mean over whatever runs each side has
+    seeds = sorted(set(with_flip) & set(without_flip))
+    d = np.mean(list(with_flip.values())) - np.mean(list(without_flip.values()))
+    return d, np.std([with_flip[s] - without_flip[s] for s in seeds]), len(seeds)
+
+
+def gain_unpaired_sd(with_flip, without_flip):
+    seeds = sorted(set(with_flip) & set(without_flip))
+    a, b = [with_flip[s] for s in seeds], [without_flip[s] for s in seeds]
+    return np.mean(a) - np.mean(b), np.hypot(np.std(a), np.std(b)), len(seeds)
+
+
+def gain_reversed(with_flip, without_flip):
+    seeds = sorted(set(with_flip) & set(without_flip))
+    d = [without_flip[s] - with_flip[s] for s in seeds]
+    return np.mean(d), np.std(d), len(d)
+
+
 WRONG = [
     ("compositing_weights", weights_no_transmittance, "transmittance is missing"),
     ("compositing_weights", weights_inclusive, "includes sample i itself"),
@@ -294,6 +328,12 @@ WRONG = [
     ("steps_within_budget", budget_after_exceeding, "stops BEFORE the action"),
     ("steps_within_budget", budget_no_alpha_3, "costs alpha_3 on top of its move"),
     ("steps_within_budget", budget_strict, "exactly on the budget"),
+    ("seed_total", total_pooled, "the sd is over SEEDS"),
+    ("seed_total", total_incomplete_seeds, "left out of the total"),
+    ("seed_total", total_ddof1, "population sd"),
+    ("paired_gain", gain_unpaired, "pair the runs by seed"),
+    ("paired_gain", gain_unpaired_sd, "per-seed DIFFERENCES"),
+    ("paired_gain", gain_reversed, "with_flip - without_flip"),
 ]
 
 
@@ -339,7 +379,7 @@ def test_at_least_two_exercises_per_notebook():
     per = {}
     for e in EXERCISES.values():
         per[e.notebook] = per.get(e.notebook, 0) + 1
-    assert set(per) >= {"01", "02", "03", "04", "05", "06", "07", "08"}
+    assert set(per) >= {"01", "02", "03", "04", "05", "06", "07", "08", "09"}
     assert min(per.values()) >= 2
 
 
