@@ -23,6 +23,12 @@ training data is the object-pose estimate after a flip. The truth is read only f
 columns (believed vs true object pose) and for an evaluation-side check that no move disturbed
 the object.
 
+Learners and policies: the policy names its learner (``policy.learner``; default the ensemble):
+ActiveNeRF trains its own model with a variance head. A policy that cannot grasp has a
+``flip_due(iteration)`` instead of the grasp check: the paper's protocol for ActiveNeRF (V-B), a
+flip by an external manipulator at a fixed iteration, the robot given the true resting pose,
+alpha_3 charged as for the robot's own flip.
+
 A run writes its folder as it goes (:mod:`actnerf_lite.runfolder`) and resumes from its latest
 checkpoint with identical numbers. Budgets are step and iteration counts; ``budget`` stops before
 the action whose cost (eq. 8 move cost, alpha_3 per flip) would exceed it.
