@@ -8,7 +8,6 @@ Used by ``python -m actnerf_lite fit``, the notebooks, the benchmark and the lat
 """
 from __future__ import annotations
 
-import warnings
 from dataclasses import dataclass
 
 import numpy as np
@@ -55,24 +54,14 @@ def fit_object(
     n_validation: int | None = None,
     config: FitConfig | None = None,
     progress: bool = True,
-    *,
-    kind: str | None = None,
-    res: int | None = None,
 ) -> FitRun:
     """Render training views of ``obj`` (``view_set``: "top", "hemisphere" or "sphere"), fit an
     ensemble on them, and render the validation set.
 
     Defaults (real / fast mode): 30 / 12 views at 64 / 32 px, ``config.steps`` training steps
     (``FitConfig``: 400 / 60; ``seconds`` stops earlier on the clock, for benchmarks), 64 / 32
-    validation views. ``kind`` and ``res`` are the former names of ``view_set`` and ``image_size``
-    (deprecated).
+    validation views.
     """
-    if kind is not None:
-        warnings.warn("fit_object(kind=...) is now view_set=...", DeprecationWarning, stacklevel=2)
-        view_set = kind
-    if res is not None:
-        warnings.warn("fit_object(res=...) is now image_size=...", DeprecationWarning, stacklevel=2)
-        image_size = res
     if isinstance(obj, str):
         obj = load_object(obj, size)
     config = config if config is not None else FitConfig()

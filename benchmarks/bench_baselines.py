@@ -46,7 +46,7 @@ def main() -> None:
     out: dict = {"args": vars(args), "load_before": os.getloadavg()}
 
     t0 = time.perf_counter()
-    run = fit_object(args.object, kind="top", n_views=args.views, res=64, steps=args.steps, n_validation=1,
+    run = fit_object(args.object, view_set="top", n_views=args.views, image_size=64, steps=args.steps, n_validation=1,
                      progress=False)
     ens_step = (time.perf_counter() - t0) / args.steps  # includes rendering the views: an upper bound
     model = ActiveNeRF(run.obj.box_half_size)

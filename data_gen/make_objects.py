@@ -1,6 +1,6 @@
 """Export the five benchmark objects (OBJ + MTL + texture) and a contact sheet of each.
 
-    python data_gen/make_objects.py --out DIR [--objects mug spam] [--res 160]
+    python data_gen/make_objects.py --out DIR [--objects mug spam] [--image-size 160]
 
 Writes ``DIR/<name>/mesh.obj``, ``material.mtl``, ``texture.png`` and ``views.png`` (the six
 canonical views: +x, -x, +y, -y, top, bottom), plus ``DIR/contact_sheet.png`` with one row per
@@ -22,13 +22,13 @@ from actnerf_lite.objects import OBJECT_NAMES, load_object  # noqa: E402
 from actnerf_lite.views import GroundTruthRenderer, canonical_poses  # noqa: E402
 
 
-def make_objects(out: Path, names: list[str], res: int) -> list[Path]:
+def make_objects(out: Path, names: list[str], image_size: int) -> list[Path]:
     """Export ``names`` under ``out``; return the OBJ paths."""
     rows, paths = [], []
     for name in names:
         obj = load_object(name)
         path = obj.export(out / name)
-        with GroundTruthRenderer(obj, Intrinsics(res, res, 45.0)) as gt:
+        with GroundTruthRenderer(obj, Intrinsics(image_size, image_size, 45.0)) as gt:
             sheet = gt.render(canonical_poses(obj)).grid(ncols=6)
         Image.fromarray(sheet).save(out / name / "views.png")
         rows.append(sheet)
@@ -42,9 +42,9 @@ def main(argv: list[str] | None = None) -> None:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--out", type=Path, default=Path("out/objects"), help="output folder")
     p.add_argument("--objects", nargs="+", default=list(OBJECT_NAMES), choices=OBJECT_NAMES)
-    p.add_argument("--res", type=int, default=160, help="contact-sheet view size in pixels")
+    p.add_argument("--image-size", type=int, default=160, help="contact-sheet view size in pixels")
     a = p.parse_args(argv)
-    make_objects(a.out, a.objects, a.res)
+    make_objects(a.out, a.objects, a.image_size)
 
 
 if __name__ == "__main__":

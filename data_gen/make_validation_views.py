@@ -1,6 +1,6 @@
 """Render the validation views of each benchmark object (Fibonacci sphere, flat-lit, black background).
 
-    python data_gen/make_validation_views.py --out DIR [--objects mug] [--n 64] [--res 64]
+    python data_gen/make_validation_views.py --out DIR [--objects mug] [--n 64] [--image-size 64]
 
 Writes ``DIR/<name>.npz`` (``rgb`` uint8 (n, H, W, 3), ``depth`` along the ray in metres (0 off the
 object), ``mask``, ``poses`` camera-to-object, ``exposed`` (camera above the centre), ``intr`` =
@@ -23,18 +23,19 @@ from actnerf_lite.objects import OBJECT_NAMES, load_object  # noqa: E402
 from actnerf_lite.views import GroundTruthRenderer, exposed_mask, validation_poses  # noqa: E402
 
 
-def make_validation_views(out: Path, names: list[str], n: int, res: int) -> list[Path]:
+def make_validation_views(out: Path, names: list[str], n: int, image_size: int) -> list[Path]:
     """Render and save ``n`` validation views per object; return the ``.npz`` paths."""
     out.mkdir(parents=True, exist_ok=True)
     paths = []
     for name in names:
         obj = load_object(name)
         poses = validation_poses(obj, n)
-        with GroundTruthRenderer(obj, Intrinsics(res, res, 45.0)) as gt:
+        with GroundTruthRenderer(obj, Intrinsics(image_size, image_size, 45.0)) as gt:
             views = gt.render(poses)
         paths.append(views.save(out / f"{name}.npz"))
         Image.fromarray(views.grid(ncols=8)).save(out / f"{name}.png")
-        print(f"{name:8s} {n} views at {res}x{res} ({int(exposed_mask(poses).sum())} exposed) -> {paths[-1]}")
+        n_exposed = int(exposed_mask(poses).sum())
+        print(f"{name:8s} {n} views at {image_size}x{image_size} ({n_exposed} exposed) -> {paths[-1]}")
     return paths
 
 
@@ -43,9 +44,9 @@ def main(argv: list[str] | None = None) -> None:
     p.add_argument("--out", type=Path, default=Path("out/validation"), help="output folder")
     p.add_argument("--objects", nargs="+", default=list(OBJECT_NAMES), choices=OBJECT_NAMES)
     p.add_argument("--n", type=int, default=64, help="views per object (the paper: 64)")
-    p.add_argument("--res", type=int, default=fast_or(64, 32), help="image size in pixels")
+    p.add_argument("--image-size", type=int, default=fast_or(64, 32), help="image size in pixels")
     a = p.parse_args(argv)
-    make_validation_views(a.out, a.objects, a.n, a.res)
+    make_validation_views(a.out, a.objects, a.n, a.image_size)
 
 
 if __name__ == "__main__":

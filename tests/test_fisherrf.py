@@ -113,7 +113,7 @@ def fake_state(flip_pose: np.ndarray | None = None) -> pl.RobotState:
 @pytest.fixture(scope="module")
 def top_run():
     """A small ensemble of the Cheez-It box trained on views from above only."""
-    return fit_object("cheezit", kind="top", n_views=8, res=24, members=2, steps=60, resolution=20,
+    return fit_object("cheezit", view_set="top", n_views=8, image_size=24, members=2, steps=60, resolution=20,
                       n_validation=1, progress=False)
 
 

@@ -97,8 +97,8 @@ def test_exposed_and_training_poses(cube):
     val = validation_poses(cube, 64)
     exp = exposed_mask(val)
     assert exp.sum() == 32 and np.all(val[exp, 2, 3] > 0)
-    for kind, lo, hi in (("top", 35, 85), ("hemisphere", 10, 85), ("sphere", -90, 90)):
-        p = training_poses(cube, kind, 20, seed=3)
+    for view_set, lo, hi in (("top", 35, 85), ("hemisphere", 10, 85), ("sphere", -90, 90)):
+        p = training_poses(cube, view_set, 20, seed=3)
         assert p.shape == (20, 4, 4)
         el = elevation_deg(p[:, :3, 3])
         assert el.min() >= lo - 1e-6 and el.max() <= hi + 1e-6
@@ -107,7 +107,7 @@ def test_exposed_and_training_poses(cube):
         # looking at the origin
         fwd = -p[:, :3, 2]
         np.testing.assert_allclose(np.einsum("ij,ij->i", fwd, -p[:, :3, 3] / r[:, None]), 1.0, atol=1e-9)
-        np.testing.assert_array_equal(p, training_poses(cube, kind, 20, seed=3))  # deterministic
+        np.testing.assert_array_equal(p, training_poses(cube, view_set, 20, seed=3))  # deterministic
     assert not np.allclose(training_poses(cube, "top", 20, 1), training_poses(cube, "top", 20, 2))
     with pytest.raises(ValueError, match="top, hemisphere, sphere"):
         training_poses(cube, "everywhere", 5, 0)
@@ -141,7 +141,7 @@ def test_canonical_poses_and_saved_views_round_trip(cube, tmp_path):
     spec = importlib.util.spec_from_file_location("make_validation_views", script)
     mod = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(mod)
-    (path,) = mod.make_validation_views(tmp_path, ["rubiks"], n=8, res=16)
+    (path,) = mod.make_validation_views(tmp_path, ["rubiks"], n=8, image_size=16)
     loaded = GroundTruthViews.load(path)
     assert (tmp_path / "rubiks.png").is_file()
     with GroundTruthRenderer(cube, Intrinsics(16, 16, 45.0)) as gt:
