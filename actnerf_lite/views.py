@@ -51,8 +51,8 @@ class GroundTruthViews:
 
     @classmethod
     def load(cls, path: str | Path) -> "GroundTruthViews":
-        """Read views written by :meth:`save`."""
-        with np.load(path) as z:
+        """Read views written by :meth:`save` (plain arrays only: a file holding pickled objects is refused)."""
+        with np.load(path, allow_pickle=False) as z:
             w, h, fovy = z["intr"]
             return cls(rgb=z["rgb"].astype(np.float32) / 255.0, depth=z["depth"], mask=z["mask"],
                        poses=z["poses"], intr=Intrinsics(int(w), int(h), float(fovy)))
