@@ -30,6 +30,7 @@ from actnerf_lite import tables
 from actnerf_lite.cameras import Intrinsics
 from actnerf_lite.config import fast_or
 from actnerf_lite.configs import SweepConfig, Table3Config
+from actnerf_lite.geometry import recovery_cameras
 from actnerf_lite.objects import OBJECT_NAMES
 from actnerf_lite.pose_recovery import reacquire
 from actnerf_lite.progress import track
@@ -62,15 +63,6 @@ class PoseCase:
     @property
     def error(self) -> tuple[float, float]:
         return geo.pose_error(self.T_nominal, self.T_true)
-
-
-def recovery_cameras(center: np.ndarray, radius: float, n: int = 4, elev_deg: float = 35.0,
-                     azimuth0_deg: float = 20.0) -> np.ndarray:
-    """``n`` cameras evenly around ``center`` at one elevation, looking at it (K, 4, 4)."""
-    az = np.radians(azimuth0_deg + 360.0 * np.arange(n) / n)
-    e = np.radians(elev_deg)
-    eyes = center + radius * np.stack([np.cos(az) * np.cos(e), np.sin(az) * np.cos(e), np.full(n, np.sin(e))], 1)
-    return geo.look_at(eyes, center)
 
 
 def post_flip_cases(obj, n: int, seed: int, max_yaw_deg: float = 15.0,

@@ -125,6 +125,16 @@ def hemisphere_fibonacci(
     return np.stack([rxy * np.cos(phi), rxy * np.sin(phi), z], axis=1) * radius
 
 
+def recovery_cameras(center: ArrayLike, radius: float, n: int = 4, elev_deg: float = 35.0,
+                     azimuth0_deg: float = 20.0) -> np.ndarray:
+    """``n`` cameras evenly around ``center`` at one elevation, looking at it (n, 4, 4): the views
+    that re-acquire an object's pose after a flip (paper IV-D)."""
+    az = np.radians(azimuth0_deg + 360.0 * np.arange(n) / n)
+    e = np.radians(elev_deg)
+    eyes = center + radius * np.stack([np.cos(az) * np.cos(e), np.sin(az) * np.cos(e), np.full(n, np.sin(e))], 1)
+    return look_at(eyes, center)
+
+
 def elevation_deg(positions: ArrayLike, center: ArrayLike = (0.0, 0.0, 0.0)) -> np.ndarray:
     """Elevation of each position above the horizontal plane through ``center``, in degrees."""
     d = np.atleast_2d(np.asarray(positions, float)) - np.asarray(center, float)

@@ -1,8 +1,12 @@
-"""Package structure: no import cycle (imports inside functions included), and the flip builds
-on the workcell's public primitives only."""
+"""Package structure: no import cycle (imports inside functions included), every module imports on
+its own, and the flip builds on the workcell's public primitives only."""
 from __future__ import annotations
 
 import ast
+import json
+import os
+import subprocess
+import sys
 from pathlib import Path
 
 import actnerf_lite
@@ -57,6 +61,35 @@ def test_no_import_cycle_in_the_package():
     assert "actnerf_lite.sim.scene" in graph["actnerf_lite.sim.workcell"]
     assert find_cycle(graph) is None, " -> ".join(find_cycle(graph))
     assert find_cycle({"a": {"b"}, "b": {"c"}, "c": {"a"}}) == ["a", "b", "c", "a"]  # the finder finds one
+
+
+# Imports each module first, alone: the kit's modules are dropped from sys.modules before each one
+# (third-party libraries stay loaded, so the whole walk costs one torch import). A cycle at module
+# level shows up here as an ImportError from a partially initialised module, whichever module
+# Python happens to reach first in the test process.
+IMPORT_EACH = """
+import importlib, json, sys, traceback
+failed = {}
+for name in json.loads(sys.argv[1]):
+    for k in [k for k in sys.modules if k == "actnerf_lite" or k.startswith("actnerf_lite.")]:
+        del sys.modules[k]
+    try:
+        importlib.import_module(name)
+    except Exception:
+        failed[name] = traceback.format_exc(limit=-3)
+print(json.dumps(failed))
+"""
+
+
+def test_every_module_imports_first_and_alone():
+    names = sorted(module_imports())
+    assert len(names) > 40 and "actnerf_lite.sim.flip" in names and "actnerf_lite.commands.run" in names
+    env = dict(os.environ, PYTHONPATH=str(ROOT.parent) + os.pathsep + os.environ.get("PYTHONPATH", ""))
+    out = subprocess.run([sys.executable, "-c", IMPORT_EACH, json.dumps(names)], capture_output=True, text=True,
+                         env=env, cwd=ROOT.parent, timeout=600)
+    assert out.returncode == 0, out.stderr[-2000:]
+    failed = json.loads(out.stdout.strip().splitlines()[-1])
+    assert failed == {}, "\n".join(f"{k}:\n{v}" for k, v in failed.items())
 
 
 def test_flip_uses_only_the_workcells_public_primitives():

@@ -12,7 +12,8 @@ from scipy.spatial.transform import Rotation
 from actnerf_lite import geometry as geo
 from actnerf_lite.cameras import Intrinsics
 from actnerf_lite.configs import RecoveryConfig
-from actnerf_lite.experiments import LOOSE, TIGHT, recovery_cameras, render_captures
+from actnerf_lite.experiments import LOOSE, TIGHT, render_captures
+from actnerf_lite.geometry import recovery_cameras
 from actnerf_lite.pose_recovery import PoseLoss, pose_from_x, prepare_captures, reacquire, x_from_pose
 from actnerf_lite.views import GroundTruthRenderer
 
