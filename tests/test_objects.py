@@ -76,12 +76,17 @@ def test_faces_distinct_and_bottom_unlike_the_rest(name, canonical_views):
 
 @pytest.mark.parametrize("name", OBJECT_NAMES)
 def test_texture_is_patterned_not_flat(name):
-    tex = load_object(name).texture.astype(float)
+    obj = load_object(name)
+    tex = obj.texture.astype(float)
     h, w = tex.shape[:2]
-    for r, c in itertools.product(range(2), range(4)):  # every used atlas cell varies inside
+    # the atlas cells the mesh samples, from its UVs (OBJ convention: v up, image rows down), 4 x 4 cells
+    rows = np.clip(((1.0 - obj.uv[:, 1]) * 4).astype(int), 0, 3)
+    cols = np.clip((obj.uv[:, 0] * 4).astype(int), 0, 3)
+    used = sorted(set(zip(rows.tolist(), cols.tolist())))
+    assert len(used) >= 6, used  # at least one cell per face of the box-like objects
+    for r, c in used:  # every cell the renderer reads varies inside: no flat face
         cell = tex[r * h // 4:(r + 1) * h // 4, c * w // 4:(c + 1) * w // 4]
-        if cell.std() > 0:
-            assert cell.std() > 10
+        assert cell.std() > 10, (name, (r, c), cell.std())
 
 
 def test_mug_is_hollow():

@@ -17,6 +17,7 @@ from PIL import Image
 from actnerf_lite import viz
 from actnerf_lite.cameras import Intrinsics
 from actnerf_lite.geometry import fibonacci_sphere, look_at
+from actnerf_lite.sim.workcell import Workcell
 
 #: the Chromium flags known to render WebGL here (``--use-gl=swiftshader`` alone gives a blank page)
 CHROMIUM_FLAGS = [
@@ -171,8 +172,5 @@ def test_scene_argument_forms(model):
 
 @pytest.mark.browser
 def test_workcell_robots_show(empty_page, tmp_path):
-    workcell = pytest.importorskip("actnerf_lite.sim.workcell")
-    if not hasattr(workcell, "Workcell"):
-        pytest.skip("actnerf_lite.sim.workcell has no Workcell yet")
-    page = screenshot(viz.static_html(workcell.Workcell(), tmp_path / "workcell.html"), tmp_path)
+    page = screenshot(viz.static_html(Workcell(), tmp_path / "workcell.html"), tmp_path)
     assert count(page, "white") > count(empty_page, "white") + 2500  # the off-white Pandas
