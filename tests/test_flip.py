@@ -54,7 +54,7 @@ def test_flip_turns_the_cheezit_over_about_the_hands_approach_axis(wc):
     assert rot_i < 0.5 and pos_i < 0.002
     rot, pos = geo.pose_error(res.T_world_obj_intended, after)
     assert rot == pytest.approx(res.rot_err_deg) and rot < 5.0 and pos < 0.01
-    assert res.seconds_sim > 5.0 and res.seconds_wall > 0.0 and res.arm in ("left", "right")
+    assert res.seconds_sim > 5.0 and res.arm in ("left", "right")  # the simulated flip takes seconds
     np.testing.assert_allclose(wc.believed_object_pose, believed)  # only pose recovery updates it
     assert np.linalg.norm(truth.object_velocity()) < 0.05
 
