@@ -500,7 +500,7 @@ class ActiveLearningLoop:
     def _recovery_captures(self, T_nominal: np.ndarray, azimuth0_deg: float, tag: str) -> list:
         """Captures (rgb, mask, T_world_cam) from ``recovery_views`` cameras around a pose (not
         added to the training views; saved as ``captures/it<k>_<tag><j>.png``)."""
-        from actnerf_lite.experiments import recovery_cameras
+        from actnerf_lite.geometry import recovery_cameras
 
         out = []
         cams = recovery_cameras(T_nominal[:3, 3], self._shell_radius(), self.cfg.recovery_views,
