@@ -164,6 +164,29 @@ class Table3Config:
 
 
 @dataclass
+class GSRConfig:
+    """Grasp success rate of a run's final model (paper V-C, Fig. 7;
+    :func:`actnerf_lite.gsr.gsr`): seeded placements, pose estimation from a coarse prior, the
+    best grasp through the estimate, a lift and a hold."""
+
+    n_placements: int = field(default_factory=lambda: fast_or(12, 1))  # per run folder
+    seed: int = 0  # placements (seed + 1000 x object index: the same for every policy) and the workcell
+    faces: tuple[str, ...] = ()  # resting faces to place on (empty: the object's graspable ones)
+    offset_m: float = 0.03  # placements within this distance of the table centre
+    yaw_prior_deg: float = 30.0  # the prior's yaw is off by at most this; hypotheses span +- this
+    n_hypotheses: int = 5  # yaws screened by the recovery loss (15 deg apart by default)
+    n_refine: int = 2  # best hypotheses refined by pose recovery
+    n_views: int = 4  # captures for the pose estimate
+    image_size: int = field(default_factory=lambda: fast_or(64, 32))  # px, the captures
+    hold_s: float = 2.0  # seconds the object must stay in the hand
+    recovery: RecoveryConfig = field(default_factory=RecoveryConfig.loop)
+    # 40 feasibility checks, not 8: the best-scored candidates share an approach side, and a box lying on its side
+    # is often reachable from its other end only (Cheez-It, side_-y: 8 checks found no plan, 40 one)
+    grasp: GraspConfig = field(default_factory=lambda: GraspConfig(max_checks=40))
+    runs_root: str = "runs"  # ``reproduce gsr``: the run folders under it
+
+
+@dataclass
 class ActiveNeRFConfig:
     """The ActiveNeRF learner (Pan et al., ECCV 2022): one voxel-grid field with a variance head.
 

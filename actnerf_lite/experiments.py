@@ -15,7 +15,6 @@ tight < 2 deg and < 0.5 cm, loose < 5 deg and < 1 cm.
 """
 from __future__ import annotations
 
-import csv
 import time
 from dataclasses import dataclass, replace
 from pathlib import Path
@@ -27,13 +26,13 @@ from scipy.spatial.transform import Rotation
 from actnerf_lite import geometry as geo
 from actnerf_lite.cameras import Intrinsics
 from actnerf_lite.config import fast_or
-from actnerf_lite.configs import Table3Config
+from actnerf_lite.configs import GSRConfig, Table3Config
+from actnerf_lite.gsr import gsr_table
 from actnerf_lite.objects import OBJECT_NAMES
 from actnerf_lite.pose_recovery import reacquire
 from actnerf_lite.progress import track
+from actnerf_lite.protocols import LOOSE, TIGHT, recovery_cameras, write_table
 
-TIGHT = (2.0, 0.005)  # degrees, metres
-LOOSE = (5.0, 0.010)
 #: Paper's Table III, (tight %, loose %) per (row, multi-image).
 PAPER_TABLE3: dict[tuple[str, bool], tuple[float, float]] = {
     ("nelder-mead", False): (17.9, 30.8), ("nelder-mead", True): (33.3, 59.0),
@@ -60,15 +59,6 @@ class PoseCase:
     @property
     def error(self) -> tuple[float, float]:
         return geo.pose_error(self.T_nominal, self.T_true)
-
-
-def recovery_cameras(center: np.ndarray, radius: float, n: int = 4, elev_deg: float = 35.0,
-                     azimuth0_deg: float = 20.0) -> np.ndarray:
-    """``n`` cameras evenly around ``center`` at one elevation, looking at it (K, 4, 4)."""
-    az = np.radians(azimuth0_deg + 360.0 * np.arange(n) / n)
-    e = np.radians(elev_deg)
-    eyes = center + radius * np.stack([np.cos(az) * np.cos(e), np.sin(az) * np.cos(e), np.full(n, np.sin(e))], 1)
-    return geo.look_at(eyes, center)
 
 
 def post_flip_cases(obj, n: int, seed: int, max_yaw_deg: float = 15.0,
@@ -211,31 +201,10 @@ def _table3_note(objects, total, rc, seconds) -> str:
             f"Seconds per recovery: wall time of that row's runs, 2 CPU cores. Total {seconds:.0f} s.")
 
 
-def write_table(rows: list[dict], out_dir: Path, name: str, note: str = "") -> tuple[Path, Path]:
-    """Write rows (dicts with the same keys) as ``<name>.md`` and ``<name>.csv``."""
-    out_dir.mkdir(parents=True, exist_ok=True)
-    keys = list(rows[0])
-    csv_path = out_dir / f"{name}.csv"
-    with csv_path.open("w", newline="") as fh:
-        w = csv.DictWriter(fh, fieldnames=keys)
-        w.writeheader()
-        w.writerows(rows)
-
-    def fmt(v):
-        if not isinstance(v, float):
-            return str(v)
-        return f"{v:.1f}" if abs(v) >= 1 or v == 0 or not np.isfinite(v) else f"{v:.3g}"
-
-    lines = [f"# {name}", "", note, "", "| " + " | ".join(keys) + " |", "|" + "---|" * len(keys)]
-    lines += ["| " + " | ".join(fmt(r[k]) for k in keys) + " |" for r in rows]
-    md_path = out_dir / f"{name}.md"
-    md_path.write_text("\n".join(lines) + "\n")
-    return md_path, csv_path
-
-
 #: Registry used by ``python -m actnerf_lite reproduce``: name -> (function, its config class).
 #: (The one-line help of each lives in ``commands/reproduce.py``, which must not import this module
 #: for ``--help``.)
 TABLES: dict[str, tuple[Callable[..., dict], type]] = {
     "table3": (table3, Table3Config),
+    "gsr": (gsr_table, GSRConfig),
 }

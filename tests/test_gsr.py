@@ -1,0 +1,117 @@
+"""Grasp success rate: the whole chain (place, capture, estimate the pose, grasp on the model,
+lift, hold) on one placement of a small fitted model, and grasps relative to gravity
+(``best_grasp(up_obj=...)``) on a box lying on its side, checked against the mesh and the
+simulator's truth."""
+from __future__ import annotations
+
+import csv
+import json
+
+import numpy as np
+import pytest
+
+from actnerf_lite.configs import GSRConfig
+from actnerf_lite.experiments import TABLES
+from actnerf_lite.grasping import best_grasp, gravity_rotation
+from actnerf_lite.gsr import OUTCOMES, graspable_faces, gsr, placements
+from actnerf_lite.objects import load_object
+from actnerf_lite.sim.flip import MIN_GRASP_HEIGHT_M
+from actnerf_lite.sim.workcell import resting_pose
+
+
+@pytest.fixture(scope="module")
+def spam_run():
+    """A small Spam-can model fitted on views from all around."""
+    from actnerf_lite.ensemble import FitConfig
+    from actnerf_lite.pose_recovery import torch_threads
+    from actnerf_lite.training import fit_object
+
+    with torch_threads(1):
+        run = fit_object("spam", view_set="sphere", n_views=16, image_size=32, members=3, steps=120, progress=False,
+                         n_validation=1, config=FitConfig(batch_rays=2048, n_samples=32, lr_decay_steps=300))
+    run.renderer.close()
+    return run
+
+
+@pytest.fixture(scope="module")
+def run_folder(spam_run, tmp_path_factory):
+    """A finished run folder as the loop writes it (config.json, model.pt, metrics.json)."""
+    folder = tmp_path_factory.mktemp("runs") / "spam_ours_flip_s0"
+    folder.mkdir()
+    spam_run.ensemble.save(folder / "model.pt")
+    (folder / "config.json").write_text(json.dumps({"loop": {"object": "spam", "policy": "ours", "flip": True}}))
+    (folder / "metrics.json").write_text("{}")
+    return folder
+
+
+def test_gravity_rotation_puts_z_along_up():
+    np.testing.assert_allclose(gravity_rotation((0, 0, 1)), np.eye(3), atol=1e-12)
+    for up in [(0, 0, -1), (1, 0, 0), (0, -1, 0), (0.3, -0.2, 0.9)]:
+        R = gravity_rotation(up)
+        np.testing.assert_allclose(R.T @ R, np.eye(3), atol=1e-12)
+        assert np.linalg.det(R) == pytest.approx(1.0)
+        np.testing.assert_allclose(R[:, 2], np.asarray(up) / np.linalg.norm(up), atol=1e-12)
+    with pytest.raises(ValueError, match="up_obj"):
+        gravity_rotation((0, 0, 0))
+
+
+def test_best_grasp_on_a_box_lying_on_its_side_is_horizontal_in_the_world(spam_run):
+    obj = spam_run.obj
+    T = resting_pose(obj, "side_+x", yaw_deg=30.0)  # the +x face down: the object's -x points up
+    up_obj = T[:3, :3].T @ np.array([0.0, 0.0, 1.0])
+    res = best_grasp(spam_run.ensemble, up_obj=up_obj)
+    assert res.best is not None
+    closing_w = T[:3, :3] @ res.best.closing_axis
+    approach_w = T[:3, :3] @ res.best.approach
+    assert abs(closing_w[2]) < 1e-6 and abs(approach_w[2]) < 1e-6  # both horizontal in the world
+    # lying on +x, the horizontal extents are y (5.1 cm) and z (8.3 cm): only y fits the gripper
+    assert res.best.width == pytest.approx(obj.extents[1], abs=0.015)
+    assert res.height == pytest.approx(obj.extents[0], abs=0.015)  # the height is measured along gravity
+    grasp = res.best.to_sim_grasp()
+    np.testing.assert_allclose(grasp.up_obj, up_obj, atol=1e-12)
+    bottom = T[2, 3] - obj.extents[0] / 2  # the table top under the box
+    assert (T @ np.append(grasp.center_obj, 1.0))[2] - bottom > MIN_GRASP_HEIGHT_M - 0.01
+    upright = best_grasp(spam_run.ensemble, up_obj=(0.0, 0.0, 1.0))  # the default frame: today's behaviour
+    assert upright.height == pytest.approx(obj.extents[2], abs=0.015)
+
+
+def test_placements_cycle_through_the_faces_the_gripper_can_span():
+    spam, cheezit = load_object("spam"), load_object("cheezit")
+    # spam is 10.2 x 5.1 x 8.3 cm: on its y faces it is 10.2 x 8.3 cm across, wider than the 8 cm hand
+    assert graspable_faces(spam) == ("upright", "upside_down", "side_+x", "side_-x")
+    assert graspable_faces(cheezit) == ("upright", "upside_down", "side_+y", "side_-y")  # 6 x 15.8 x 21 cm
+    cfg = GSRConfig(n_placements=6, offset_m=0.02, yaw_prior_deg=20.0)
+    ps = placements(spam, cfg, seed=3)
+    assert [p.face for p in ps] == ["upright", "upside_down", "side_+x", "side_-x", "upright", "upside_down"]
+    assert all(np.hypot(*p.offset_xy) <= 0.02 and abs(p.prior_yaw_deg - p.yaw_deg) <= 20.0 for p in ps)
+    assert ps == placements(spam, cfg, seed=3) and ps != placements(spam, cfg, seed=4)
+    with pytest.raises(ValueError, match="resting faces"):
+        placements(spam, GSRConfig(faces=("edge",)), seed=0)
+
+
+def test_gsr_runs_the_whole_chain_on_one_placement(run_folder, tmp_path):
+    cfg = GSRConfig(n_placements=1, faces=("side_+x",), n_hypotheses=3, n_refine=1)
+    out = gsr([run_folder], cfg, tmp_path, progress=False)
+    with open(out["placements_csv"]) as fh:
+        (place,) = list(csv.DictReader(fh))
+    assert place["face"] == "side_+x" and place["outcome"] in OUTCOMES and place["reason"]
+    assert (place["ok"] == "True") == (place["outcome"] == "ok") == (place["reason"] == "ok")
+    assert np.isfinite(float(place["rot_err_deg"])) and np.isfinite(float(place["pos_err_mm"]))
+    if place["ok"] == "True":  # lifted and held, on the simulator's truth
+        assert float(place["lift_cm"]) > 7.0 and float(place["held_s"]) == pytest.approx(2.0)
+    elif place["outcome"] == "slipped":  # (this small fast-mode model's grasp slips: its width is off)
+        assert float(place["lift_cm"]) < 7.0 and float(place["held_s"]) == 0.0
+    run_row, policy_row = out["rows"]
+    assert run_row["run"] == "spam_ours_flip_s0" and policy_row["run"] == "all"
+    assert run_row["policy"] == policy_row["policy"] == "ours_flip" and run_row["paper_gsr_pct"] == 71.0
+    assert run_row["gsr_pct"] == (100.0 if place["ok"] == "True" else 0.0) == out["per_policy"]["ours_flip"]
+    assert "gsr_pct" in (tmp_path / "gsr.md").read_text() and (tmp_path / "gsr.csv").is_file()
+    # the registry's entry finds the same folder under runs_root
+    fn, config_cls = TABLES["gsr"]
+    assert config_cls is GSRConfig
+    again = fn(objects=("spam",), config=GSRConfig(n_placements=1, faces=("side_+x",), n_hypotheses=3, n_refine=1,
+                                                    runs_root=str(run_folder.parent)), out_dir=tmp_path / "again",
+               progress=False)
+    assert again["rows"] == out["rows"]  # seeded: the same placement, the same outcome
+    with pytest.raises(FileNotFoundError, match="run folder"):
+        fn(objects=("mug",), config=GSRConfig(runs_root=str(run_folder.parent)), out_dir=tmp_path)
