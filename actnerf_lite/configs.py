@@ -157,6 +157,9 @@ class Table3Config:
     post-flip cases per object, recovered with every optimiser, single- and multi-image."""
 
     n_cases: int = field(default_factory=lambda: fast_or(30, 3))  # post-flip cases per object
+    # "flips": from real workcell flips, captures taken by the arms and segmented; "synthetic": seeded
+    # errors (yaw up to 15 deg, 2-10 mm) with ground-truth renders
+    case_source: str = "flips"
     seed: int = 0  # the fits (seed + object index), the cases and the recoveries
     fit_steps: int = field(default_factory=lambda: FitConfig().steps)  # training steps of each object's model
     recovery: RecoveryConfig = field(default_factory=lambda: RecoveryConfig(

@@ -6,10 +6,12 @@ function writes ``<name>.md`` and ``<name>.csv`` into ``out_dir`` and returns a 
 
 Table III (pose re-acquisition, :func:`table3`): per object, a well-fitted ensemble (ground-truth
 views over the whole sphere, :func:`actnerf_lite.training.fit_object`), then ``n_cases`` seeded
-post-flip pose errors drawn like the workcell's flips produce them (yaw error uniform in +-15 deg,
-horizontal position error of 2 mm to 1 cm, the object resting on its face), 4 ground-truth
-captures of the object at its true pose from 4 known cameras, and a recovery from the nominal pose
-with every optimiser, single- and multi-image (:class:`actnerf_lite.configs.Table3Config`). The
+post-flip cases and a recovery from the nominal pose with every optimiser, single- and multi-image
+(:class:`actnerf_lite.configs.Table3Config`). The cases come from real flips in the workcell
+(:func:`real_flip_cases`: random placements, the flip of the default grasp, the intended pose as
+the nominal one, 4 recovery captures taken by the arms and segmented; a mug flip lands about 2 cm /
+10 deg off) or, with ``case_source="synthetic"``, from seeded errors (:func:`post_flip_cases`: yaw
+within +-15 deg, 2 mm to 1 cm, ground-truth renders from 4 known cameras). The
 "Combined" row is the recovery's result: the lowest loss over every run, polished by Adam. Success:
 tight < 2 deg and < 0.5 cm, loose < 5 deg and < 1 cm.
 """
@@ -44,6 +46,8 @@ ROW_NAMES = {"nelder-mead": "Nelder-Mead", "cobyla": "COBYLA", "powell": "Powell
              "combined": "Combined", "adam": "Adam (iNeRF)"}
 TABLE_ROWS = ("nelder-mead", "cobyla", "powell", "combined", "adam")
 TABLE_ROOT_Z = 0.40  # table top of the workcell (world frame)
+#: Where Table III's post-flip cases come from (:class:`Table3Config`.case_source).
+CASE_SOURCES = ("flips", "synthetic")
 #: The recovery captures: 64 px (at 32 px a 5 deg turn of the small objects is under a pixel).
 CAPTURE_INTR = Intrinsics(64, 64, 45.0)
 
@@ -55,6 +59,8 @@ class PoseCase:
     T_nominal: np.ndarray
     T_true: np.ndarray
     T_world_cams: np.ndarray  # (K, 4, 4)
+    #: the recovery captures (rgb, mask, T_world_cam) when taken in the workcell (None: render them)
+    captures: list | None = None
 
     @property
     def error(self) -> tuple[float, float]:
@@ -77,6 +83,52 @@ def post_flip_cases(obj, n: int, seed: int, max_yaw_deg: float = 15.0,
         R = Rotation.from_euler("z", yaw, degrees=True).as_matrix() @ T_nom[:3, :3]
         cases.append(PoseCase(T_nom.copy(), geo.make_pose(R, T_nom[:3, 3] + shift), cams))
     return cases
+
+
+def real_flip_cases(name: str, n: int, seed: int, image_size: int = 64, max_yaw_deg: float = 45.0,
+                    max_offset_m: float = 0.02, n_cameras: int = 4) -> tuple[list[PoseCase], Intrinsics, int]:
+    """``n`` post-flip cases from real flips in the workcell: the object put down upright (a yaw
+    within +-``max_yaw_deg`` of the workcell's placement, an offset within ``max_offset_m``),
+    flipped with the default grasp (:meth:`~actnerf_lite.sim.workcell.Workcell.flip`); the nominal
+    pose is the flip's intended one, the true pose the simulator's, and the recovery captures are
+    taken by the arms from ``n_cameras`` cameras around the nominal pose and segmented
+    (:func:`actnerf_lite.segmentation.segment`), as the loop does. A flip that does not turn the
+    object over (or leaves no capture) is redrawn, at most ``3 n`` draws in all. Returns the cases,
+    the captures' camera and the number of flips executed."""
+    from actnerf_lite.segmentation import segment
+    from actnerf_lite.sim.truth import Truth
+    from actnerf_lite.sim.workcell import Workcell
+
+    rng = np.random.default_rng(seed)
+    wc = Workcell(name, seed=seed, image_size=image_size)
+    truth, table_z = Truth(wc), wc.layout.table_top_z
+    cases, flips = [], 0
+    try:
+        while len(cases) < n and flips < 3 * n:
+            r, a = max_offset_m * np.sqrt(rng.uniform()), rng.uniform(0, 2 * np.pi)
+            wc.reset(yaw_deg=float(rng.uniform(-max_yaw_deg, max_yaw_deg)),
+                     offset_xy=(float(r * np.cos(a)), float(r * np.sin(a))))
+            res = wc.flip()
+            flips += 1
+            if res.seconds_sim == 0.0 or truth.object_up_axis()[2] > -0.9:
+                continue  # not executed, or not turned over: no re-acquisition case
+            T_nom = res.T_world_obj_intended
+            wc.set_believed_object_pose(T_nom)  # the moves plan around the intended pose
+            cams = recovery_cameras(T_nom[:3, 3], wc.obj.view_radius, n_cameras)
+            caps = []
+            for T in cams:
+                if not wc.move(T).ok:
+                    continue
+                cap = wc.capture()
+                mask = segment(cap.rgb, cap.depth, cap.intr, cap.T_world_cam, table_height=table_z,
+                               centre_world=np.array([T_nom[0, 3], T_nom[1, 3], table_z]))
+                if mask.sum() >= 4:
+                    caps.append((cap.rgb, mask, cap.T_world_cam))
+            if caps:
+                cases.append(PoseCase(T_nom.copy(), truth.object_pose(), np.stack([c[2] for c in caps]), caps))
+    finally:
+        wc.close()
+    return cases, wc.intr, flips
 
 
 def render_captures(renderer, T_world_obj: np.ndarray, T_world_cams: np.ndarray) -> list[tuple]:
@@ -117,6 +169,8 @@ def table3(objects: tuple[str, ...] | None = None, config: Table3Config | None =
             raise ValueError(f"unknown object {name!r}: choose from {', '.join(OBJECT_NAMES)}")
     if cfg.n_cases < 1:
         raise ValueError(f"n_cases must be >= 1, got {cfg.n_cases}")
+    if cfg.case_source not in CASE_SOURCES:
+        raise ValueError(f"Table3Config.case_source must be one of {CASE_SOURCES}, got {cfg.case_source!r}")
     rows_needed = set(TABLE_ROWS) - {"combined"}
     if not rows_needed <= set(cfg.recovery.optimisers):
         raise ValueError(f"Table III needs every optimiser: the recovery config runs {cfg.recovery.optimisers}, "
@@ -133,13 +187,20 @@ def table3(objects: tuple[str, ...] | None = None, config: Table3Config | None =
         run = fit_object(name, view_set="sphere", n_views=fast_or(24, 16), image_size=fast_or(64, 32),
                          members=fast_or(5, 3), steps=cfg.fit_steps, seed=seed + k, n_validation=1, progress=False)
         run.renderer.close()
-        renderer = GroundTruthRenderer(run.obj, CAPTURE_INTR)
-        cases = post_flip_cases(run.obj, cfg.n_cases, seed + 1000 * k)
+        if cfg.case_source == "flips":
+            cases, intr, flips = real_flip_cases(name, cfg.n_cases, seed + 1000 * k, image_size=CAPTURE_INTR.width)
+            renderer = None
+        else:
+            cases, intr, flips = post_flip_cases(run.obj, cfg.n_cases, seed + 1000 * k), CAPTURE_INTR, 0
+            renderer = GroundTruthRenderer(run.obj, CAPTURE_INTR)
+        if not cases:
+            raise RuntimeError(f"table3: no flip of {name} turned it over in {flips} tries")
         ok_obj = 0
         for ci, case in enumerate(track(cases, desc=f"table3 {name}", enabled=progress)):
-            caps = render_captures(renderer, case.T_true, case.T_world_cams)
+            caps = case.captures if case.captures is not None else render_captures(renderer, case.T_true,
+                                                                                   case.T_world_cams)
             for multi in (False, True):
-                rec = reacquire(run.ensemble, caps, CAPTURE_INTR, case.T_nominal,
+                rec = reacquire(run.ensemble, caps, intr, case.T_nominal,
                                 replace(cfg.recovery, multi=multi, seed=seed + ci))
                 for row in TABLE_ROWS:
                     T, s = _row_result(rec, row)
@@ -157,12 +218,15 @@ def table3(objects: tuple[str, ...] | None = None, config: Table3Config | None =
                                   "loss_per_image": rec.loss_per_image, "ok": rec.ok, "seconds": rec.seconds})
         total += len(cases)
         per_object[name] = {"cases": len(cases), "combined_multi_tight_pct": 100.0 * ok_obj / len(cases),
-                            "fit_steps": run.report.steps}
-        renderer.close()
+                            "fit_steps": run.report.steps, "flips": flips,
+                            "start_rot_deg_max": max(c.error[0] for c in cases),
+                            "start_trans_mm_max": 1000 * max(c.error[1] for c in cases)}
+        if renderer is not None:
+            renderer.close()
         # written after every object, so that a long run leaves a table even when stopped early
         rows = _table3_rows(hits, secs, total)
         done = objects[:oi + 1]
-        note = _table3_note(done, total, cfg.recovery, time.perf_counter() - t_start)
+        note = _table3_note(done, total, cfg, per_object, time.perf_counter() - t_start)
         note += " Combined multi-image tight per object: " + ", ".join(
             f"{k} {v['combined_multi_tight_pct']:.0f} %" for k, v in per_object.items()) + "."
         if len(done) < len(objects):
@@ -192,9 +256,18 @@ def _table3_rows(hits: dict, secs: dict, total: int) -> list[dict]:
     return rows
 
 
-def _table3_note(objects, total, rc, seconds) -> str:
-    return (f"Pose re-acquisition success (Table III). Objects: {', '.join(objects)}; {total} post-flip "
-            f"poses (yaw error up to 15 deg, position 2-10 mm); loss {rc.loss}; each scipy optimiser from the "
+def _table3_note(objects, total, cfg: Table3Config, per_object: dict, seconds: float) -> str:
+    rc = cfg.recovery
+    if cfg.case_source == "flips":
+        start = max(v["start_rot_deg_max"] for v in per_object.values()), max(
+            v["start_trans_mm_max"] for v in per_object.values())
+        cases = (f"{total} post-flip poses from real workcell flips of the default grasp "
+                 f"({sum(v['flips'] for v in per_object.values())} flips; intended pose off the true one by up to "
+                 f"{start[0]:.1f} deg / {start[1]:.1f} mm), recovery captures taken by the arms and segmented")
+    else:
+        cases = f"{total} synthetic post-flip poses (yaw error up to 15 deg, position 2-10 mm), rendered captures"
+    return (f"Pose re-acquisition success (Table III). Objects: {', '.join(objects)}; {cases}; loss {rc.loss}; "
+            f"each scipy optimiser from the "
             f"nominal pose and {rc.n_starts} perturbed starts, {rc.max_evals} evaluations per run; Adam from the "
             f"nominal pose ({rc.adam_steps} steps); Combined: the lowest loss over every run, then "
             f"{rc.polish_steps} Adam steps from it. Tight: < 2 deg and < 0.5 cm; loose: < 5 deg and < 1 cm. "
