@@ -24,6 +24,12 @@ Table III's loose bound, 5 deg / 1 cm, and the grasp failed), "no grasp" (every 
 "no plan" (no candidate has a collision-free lift plan), "slipped", "dropped", "capture" (no view
 of the object could be taken). :func:`gsr` writes ``gsr.md`` / ``gsr.csv`` (per run folder and per
 policy, the paper's figures beside) and ``gsr_placements.csv`` (every placement).
+
+Measured (real mode, defaults, 12 placements per run on two 20-iteration Cheez-It runs of ours
+with the flip, 2 CPU cores at load 4-6, 563 s in all): 22 of 24 lifted and held (91.7 %; the
+paper: 71 %); the pose estimates were within 1.7 deg / 2 mm of the truth every time; both
+failures are one upright placement whose best-scored grasp closes 20 deg off the box's narrow
+axis (theta 0.54 rad, still under the pruning's 0.7) and slips.
 """
 from __future__ import annotations
 
