@@ -14,6 +14,11 @@ the nominal one, 4 recovery captures taken by the arms and segmented; a mug flip
 within +-15 deg, 2 mm to 1 cm, ground-truth renders from 4 known cameras). The
 "Combined" row is the recovery's result: the lowest loss over every run, polished by Adam. Success:
 tight < 2 deg and < 0.5 cm, loose < 5 deg and < 1 cm.
+
+Measured from real flips (``Table3Config(n_cases=6)``: 6 cases per object, 30 in all, 31 flips;
+2 CPU cores at load 5-8, 2341 s): Combined multi-image tight 100 %, loose 100 % (single-image
+100 / 100; Powell multi 100 / 100, Nelder-Mead 97 / 100, COBYLA 80 / 97, Adam 93 / 93). The mug's
+flips land 10.5-10.8 deg and 2-4 cm off the intended pose, the others within 2.2 deg / 5.5 mm.
 """
 from __future__ import annotations
 
