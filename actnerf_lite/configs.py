@@ -161,6 +161,9 @@ class Table3Config:
     post-flip cases per object, recovered with every optimiser, single- and multi-image."""
 
     n_cases: int = field(default_factory=lambda: fast_or(30, 3))  # post-flip cases per object
+    # "flips": from real workcell flips, captures taken by the arms and segmented; "synthetic": seeded
+    # errors (yaw up to 15 deg, 2-10 mm) with ground-truth renders
+    case_source: str = "flips"
     seed: int = 0  # the fits (seed + object index), the cases and the recoveries
     fit_steps: int = field(default_factory=lambda: FitConfig().steps)  # training steps of each object's model
     recovery: RecoveryConfig = field(default_factory=lambda: RecoveryConfig(
@@ -184,6 +187,29 @@ class SweepConfig:
     use_ray: bool = False
     address: str | None = None
     run_missing: bool = True  # False: tabulate the finished runs only, run nothing
+
+
+@dataclass
+class GSRConfig:
+    """Grasp success rate of a run's final model (paper V-C, Fig. 7;
+    :func:`actnerf_lite.gsr.gsr`): seeded placements, pose estimation from a coarse prior, the
+    best grasp through the estimate, a lift and a hold."""
+
+    n_placements: int = field(default_factory=lambda: fast_or(12, 1))  # per run folder
+    seed: int = 0  # placements (seed + 1000 x object index: the same for every policy) and the workcell
+    faces: tuple[str, ...] = ()  # resting faces to place on (empty: the object's graspable ones)
+    offset_m: float = 0.03  # placements within this distance of the table centre
+    yaw_prior_deg: float = 30.0  # the prior's yaw is off by at most this; hypotheses span +- this
+    n_hypotheses: int = 5  # yaws screened by the recovery loss (15 deg apart by default)
+    n_refine: int = 2  # best hypotheses refined by pose recovery
+    n_views: int = 4  # captures for the pose estimate
+    image_size: int = field(default_factory=lambda: fast_or(64, 32))  # px, the captures
+    hold_s: float = 2.0  # seconds the object must stay in the hand
+    recovery: RecoveryConfig = field(default_factory=RecoveryConfig.loop)
+    # 40 feasibility checks, not 8: the best-scored candidates share an approach side, and a box lying on its side
+    # is often reachable from its other end only (Cheez-It, side_-y: 8 checks found no plan, 40 one)
+    grasp: GraspConfig = field(default_factory=lambda: GraspConfig(max_checks=40))
+    runs_root: str = "runs"  # ``reproduce gsr``: the run folders under it
 
 
 @dataclass
