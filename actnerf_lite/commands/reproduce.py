@@ -10,7 +10,7 @@ import argparse
 import os
 from dataclasses import fields
 
-from actnerf_lite.configs import MEASURES, POLICY_NAMES, SweepConfig, Table3Config, default_text
+from actnerf_lite.configs import MEASURES, POLICY_NAMES, GSRConfig, SweepConfig, Table3Config, default_text
 
 #: The tables ``reproduce`` knows: name -> one-line help (the functions live in
 #: :data:`actnerf_lite.experiments.TABLES`, imported only when one runs).
@@ -19,6 +19,7 @@ TABLE_HELP: dict[str, str] = {
     "budget": "the same policies within cost budgets 2 (no flip) and 3 (flip) (Table I, section V-C)",
     "table2": "ours with each uncertainty measure (Table II)",
     "table3": "pose re-acquisition success per optimiser, single vs multi-image (Table III)",
+    "gsr": "grasp success rate of the final models of finished runs, per policy (Fig. 7)",
 }
 #: The tables that are sweeps of loop runs (the others take --cases).
 SWEEPS = ("table1", "budget", "table2")
@@ -52,19 +53,27 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     t3 = parser.add_argument_group("table3")
     t3.add_argument("--cases", type=int, default=None,
                     help=f"cases per object ({default_text(Table3Config, 'n_cases')})")
-    t3.add_argument("--seed", type=int, default=None, help=f"seed ({default_text(Table3Config, 'seed')})")
+    t3.add_argument("--seed", type=int, default=None,
+                    help=f"seed of table3 and gsr ({default_text(Table3Config, 'seed')})")
+    g = parser.add_argument_group("gsr")
+    g.add_argument("--runs-root", default=None, metavar="DIR",
+                   help=f"the run folders to test (finished, with model.pt; {default_text(GSRConfig, 'runs_root')})")
+    g.add_argument("--placements", type=int, default=None,
+                   help=f"placements per run folder ({default_text(GSRConfig, 'n_placements')})")
 
 
 def _config(args: argparse.Namespace, config_cls: type):
     """The table's config from the flags it takes; a flag it does not take is an error."""
     rows = args.policies if args.table != "table2" else args.measures
     given = {"n_cases": args.cases, "seed": args.seed, "seeds": tuple(args.seeds) if args.seeds else None,
-             "rows": tuple(rows) if rows else None, "iterations": args.iterations}
+             "rows": tuple(rows) if rows else None, "iterations": args.iterations,
+             "runs_root": args.runs_root, "n_placements": args.placements}
     if args.ray is not None:
         given.update(use_ray=True, address=args.ray or None)
     if args.no_run:
         given["run_missing"] = False
-    flags = {"n_cases": "--cases", "seed": "--seed", "seeds": "--seeds", "iterations": "--iterations",
+    flags = {"n_cases": "--cases", "seed": "--seed", "runs_root": "--runs-root", "n_placements": "--placements",
+              "seeds": "--seeds", "iterations": "--iterations",
              "use_ray": "--ray", "address": "--ray", "run_missing": "--no-run",
              "rows": "--measures" if args.table == "table2" else "--policies"}
     names = {f.name for f in fields(config_cls)}
