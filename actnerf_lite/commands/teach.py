@@ -44,6 +44,9 @@ def run(args: argparse.Namespace) -> dict:
         from actnerf_lite.teach.student import write_student_version
 
         src = Path(args.notebooks) if args.notebooks else kit_notebooks()
+        if not src.is_dir():
+            raise FileNotFoundError(f"no notebooks at {src}: the notebooks come with a clone of the kit, not with "
+                                    "pip install; give the instructor's notebooks with --notebooks DIR")
         written = write_student_version(src, args.out)
         if not args.json:
             for p in written:
