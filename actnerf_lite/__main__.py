@@ -11,6 +11,7 @@ import argparse
 import importlib
 import json
 import sys
+from pathlib import Path
 
 from actnerf_lite.config import GLBackendError, check_mujoco_gl
 
@@ -36,7 +37,9 @@ def _load(name: str):
 
 
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(prog="python -m actnerf_lite", description=__doc__.splitlines()[0])
+    entry = Path(sys.argv[0]).name  # "actnerf-lite" from the installed entry point, "__main__.py" from -m
+    prog = entry if entry and entry != "__main__.py" else "python -m actnerf_lite"
+    parser = argparse.ArgumentParser(prog=prog, description=__doc__.splitlines()[0])
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
     for name in COMMANDS:
         mod = _load(name)
