@@ -527,8 +527,17 @@ def plan_branch(objective: BranchObjective, name: str, T_world: np.ndarray, coun
     improved = refined_L < L[diverse]
     refined = np.where(improved[:, None, None], refined, starts)
     refined_L = np.where(improved, refined_L, L[diverse])
-    b, rejected = _first_verified(state, refined, refined_L, name)
-    T_best = refined[b]
+    try:
+        b, rejected = _first_verified(state, refined, refined_L, name)
+        T_best = refined[b]
+    except ValueError:  # the exact check rejected every refined pose: the best scored one it accepts
+        checked = refined.reshape(len(refined), -1)
+        fresh = [i for i in order if not np.any(np.all(np.isclose(checked, T_world[i].reshape(-1)), axis=1))]
+        top = np.asarray(fresh[:MAX_EXTRA_VERIFY], int)
+        if len(top) == 0:
+            raise
+        j, _ = _first_verified(state, T_world[top], L[top], name)  # raises when none of them passes either
+        b, rejected, T_best = -1, set(range(len(refined))), T_world[top[j]]
     Lb, Ub, Gb = (float(x[0]) for x in objective(T_best))
     arm = state.arm_for(T_best)[0]
     # fallbacks: the other refined candidates (not those the exact check rejected), then every
@@ -544,6 +553,11 @@ def plan_branch(objective: BranchObjective, name: str, T_world: np.ndarray, coun
                         alt_world)
 
 
+#: When the exact check rejects every refined candidate of a branch, this many scored candidates
+#: (best first) are checked before the branch gives up.
+MAX_EXTRA_VERIFY = 32
+
+
 def _first_verified(state: RobotState, poses: np.ndarray, losses: np.ndarray, branch: str) -> tuple[int, set[int]]:
     """Index of the lowest-loss pose that passes ``state.verify`` (all pass without one), and the
     indices rejected before it."""
@@ -555,7 +569,7 @@ def _first_verified(state: RobotState, poses: np.ndarray, losses: np.ndarray, br
         if state.verify(poses[i]):
             return int(i), rejected
         rejected.add(int(i))
-    raise ValueError(f"{branch} branch: none of the {len(poses)} refined candidates passed the exact "
+    raise ValueError(f"{branch} branch: none of the {len(poses)} candidates checked passed the exact "
                      "reachability check (the reachability map and IK disagree on all of them)")
 
 

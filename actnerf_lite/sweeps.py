@@ -44,10 +44,14 @@ def _run_one(config: dict, out: str) -> dict:
 
 
 def run_many(configs: Sequence[LoopConfig], root: str | Path, use_ray: bool = False, address: str | None = None,
-             progress: bool = True, log: Callable[[str], None] | None = None) -> list[dict]:
+             progress: bool = True, log: Callable[[str], None] | None = None) -> list[dict | None]:
     """Run every configuration into ``root`` (skipping finished runs, resuming interrupted ones)
     and return their final metrics, in order. Serial in this process by default; on Ray with
-    ``use_ray`` (``address``: a running cluster, None: a local one)."""
+    ``use_ray`` (``address``: a running cluster, None: a local one).
+
+    A run that raises does not stop the sweep: its error goes to ``error.txt`` in its folder (the
+    folder keeps its checkpoint, so the next sweep retries it from there), the log names it, and
+    its entry in the returned list is None."""
     configs = [sweep_config(c) for c in configs]
     dirs = run_dirs(configs, root)
     if len(set(dirs)) != len(dirs):
@@ -56,18 +60,40 @@ def run_many(configs: Sequence[LoopConfig], root: str | Path, use_ray: bool = Fa
     todo = [i for i, d in enumerate(dirs) if not RunFolder(d).finished]
     say(f"sweep: {len(configs)} runs under {root}, {len(configs) - len(todo)} finished, {len(todo)} to run"
         + (" on Ray" if use_ray and todo else ""))
+    failed: dict[int, str] = {}
     if todo and use_ray:
-        _run_on_ray([configs[i] for i in todo], [dirs[i] for i in todo], address, say)
+        failed = _run_on_ray([configs[i] for i in todo], [dirs[i] for i in todo], address, say)
+        failed = {todo[k]: msg for k, msg in failed.items()}
     else:
         for n, i in enumerate(todo, 1):
             say(f"[{n}/{len(todo)}] {dirs[i].name}")
             total = configs[i].iterations
             report = (lambda rec, total=total: say("  " + describe(rec, total))) if progress else None
-            ensure_run(configs[i], dirs[i], on_iteration=report)
-    return [ensure_run(c, d) for c, d in zip(configs, dirs)]  # all finished now: read back
+            try:
+                ensure_run(configs[i], dirs[i], on_iteration=report)
+                (dirs[i] / ERROR_FILE).unlink(missing_ok=True)  # an earlier attempt's error
+            except Exception as exc:  # noqa: BLE001  (one run's failure is recorded, the sweep goes on)
+                failed[i] = _record_failure(dirs[i], exc)
+    for i, msg in failed.items():
+        say(f"FAILED {dirs[i].name}: {msg} (traceback in {dirs[i] / ERROR_FILE})")
+    return [None if i in failed else ensure_run(c, d) for i, (c, d) in enumerate(zip(configs, dirs))]
 
 
-def _run_on_ray(configs: list[LoopConfig], dirs: list[Path], address: str | None, say) -> None:
+#: A failed run's error, in its folder.
+ERROR_FILE = "error.txt"
+
+
+def _record_failure(folder: Path, exc: BaseException) -> str:
+    """Write the traceback of a failed run into its folder; return its one-line message."""
+    import traceback
+
+    folder.mkdir(parents=True, exist_ok=True)
+    (folder / ERROR_FILE).write_text("".join(traceback.format_exception(exc)))
+    return f"{type(exc).__name__}: {str(exc).splitlines()[0] if str(exc) else ''}"
+
+
+def _run_on_ray(configs: list[LoopConfig], dirs: list[Path], address: str | None, say) -> dict[int, str]:
+    """Run on Ray; returns {index: error message} of the runs that failed."""
     try:
         import ray
     except ImportError as exc:
@@ -84,15 +110,21 @@ def _run_on_ray(configs: list[LoopConfig], dirs: list[Path], address: str | None
                      object_store_memory=200 * 1024**2, runtime_env={"env_vars": env})
     try:
         remote = ray.remote(num_cpus=1)(_run_one)
-        pending = {remote.remote(asdict(c), str(d.resolve())): d for c, d in zip(configs, dirs)}
-        done = 0
+        pending = {remote.remote(asdict(c), str(d.resolve())): k for k, (c, d) in enumerate(zip(configs, dirs))}
+        done, failed = 0, {}
         while pending:
             ready, _ = ray.wait(list(pending), num_returns=1)
             for ref in ready:
-                d = pending.pop(ref)
-                ray.get(ref)  # raises the run's error, if any
+                k = pending.pop(ref)
                 done += 1
-                say(f"[{done}/{len(configs)}] {d.name} finished")
+                try:
+                    ray.get(ref)
+                    (dirs[k] / ERROR_FILE).unlink(missing_ok=True)  # an earlier attempt's error
+                    say(f"[{done}/{len(configs)}] {dirs[k].name} finished")
+                except Exception as exc:  # noqa: BLE001  (a run's error, raised on its worker)
+                    failed[k] = _record_failure(dirs[k], getattr(exc, "cause", None) or exc)
+                    say(f"[{done}/{len(configs)}] {dirs[k].name} failed")
+        return failed
     finally:
         if started:
             ray.shutdown()

@@ -221,6 +221,19 @@ def test_exact_verification_picks_the_best_verified_pose(run):
     a = pl.next_action(run.ensemble, state, INTR, config(refine="none"), **kw)
     assert not np.allclose(a.T_world_cam, free.T_world_cam) and a.L >= free.L
     assert not any(np.allclose(T, free.T_world_cam) for T in fallbacks_world(a, state))  # nor a fallback
+    # every refined (here: diverse top-k) pose rejected: the best scored pose the check accepts
+    cfg = config(refine="none")
+    tops = []
+
+    def reject_top_k(T):  # the first k poses checked (the refined ones) fail, whenever checked
+        if len(tops) < cfg.k and not any(np.allclose(T, t) for t in tops):
+            tops.append(T)
+        return not any(np.allclose(T, t) for t in tops)
+
+    state.verify = reject_top_k
+    b = pl.next_action(run.ensemble, state, INTR, cfg, **kw)
+    assert len(tops) == cfg.k and not any(np.allclose(b.T_world_cam, T) for T in tops)
+    assert state.reachable(b.T_world_cam[None])[0] and b.L >= free.L
     state.verify = lambda T: False
     with pytest.raises(ValueError, match="exact reachability check"):
         pl.next_action(run.ensemble, state, INTR, config(refine="none"), **kw)

@@ -107,3 +107,20 @@ def test_summaries_rebuild_the_same_table_without_running(tmp_path):
                    base=tiny())
     assert again["summary"] == first["summary"] and again["runs_finished"] == 2
     assert (tmp_path / "slim" / "table1_unexposed_flip_vs_noflip.png").stat().st_size > 0
+
+
+def test_a_failing_run_is_recorded_and_the_sweep_goes_on(tmp_path, monkeypatch):
+    real_run = loop_module.run
+
+    def flaky_run(config=None, out=None, **kw):
+        if config.seed == 1:
+            raise ValueError("planner gave up")
+        return real_run(config, out, **kw)
+
+    monkeypatch.setattr(loop_module, "run", flaky_run)
+    metrics = run_many([tiny(seed=1), tiny(seed=0)], tmp_path, progress=False)
+    assert metrics[0] is None and metrics[1]["seed"] == 0  # the run after the failure ran
+    assert "ValueError: planner gave up" in (tmp_path / "rubiks_random_s1" / "error.txt").read_text()
+    monkeypatch.setattr(loop_module, "run", real_run)  # fixed: the next sweep retries it
+    metrics = run_many([tiny(seed=1), tiny(seed=0)], tmp_path, progress=False)
+    assert metrics[0]["seed"] == 1 and not (tmp_path / "rubiks_random_s1" / "error.txt").exists()
