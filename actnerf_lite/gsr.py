@@ -46,11 +46,10 @@ from actnerf_lite import geometry as geo
 from actnerf_lite.configs import GSRConfig
 from actnerf_lite.geometry import recovery_cameras
 from actnerf_lite.objects import OBJECT_NAMES
+from actnerf_lite.paper_numbers import PAPER_GSR
 from actnerf_lite.progress import track
 from actnerf_lite.protocols import LOOSE, write_table
 
-#: The paper's grasp success rates (%, Fig. 7), by policy label.
-PAPER_GSR: dict[str, float] = {"ours_flip": 71.0, "activenerf": 0.0}
 #: The failure classes of a placement, in the order they are reported.
 OUTCOMES: tuple[str, ...] = ("ok", "pose", "no grasp", "no plan", "slipped", "dropped", "capture", "other")
 #: Widest horizontal extent of a resting object the gripper is asked to span (8 cm opening, 5 mm spare).
