@@ -50,8 +50,8 @@ from scipy.spatial import cKDTree
 
 from actnerf_lite import geometry as geo
 from actnerf_lite.cameras import Intrinsics, rays_from_poses
+from actnerf_lite.config import torch_threads
 from actnerf_lite.configs import GraspConfig
-from actnerf_lite.pose_recovery import torch_threads
 from actnerf_lite.sim.arms import MAX_OPENING_M
 from actnerf_lite.sim.flip import MIN_GRASP_HEIGHT_M, PAD_DEPTH_M, FlipPlanner, Grasp
 

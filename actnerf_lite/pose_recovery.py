@@ -38,7 +38,6 @@ the polish), with 32 samples per ray, by a one-member mean-field copy of the ens
 from __future__ import annotations
 
 import time
-from contextlib import contextmanager
 from dataclasses import dataclass, field
 from typing import Any, Sequence
 
@@ -50,6 +49,7 @@ from skimage.measure import block_reduce
 
 from actnerf_lite import geometry as geo
 from actnerf_lite.cameras import Intrinsics, rays_from_pose_tensor
+from actnerf_lite.config import torch_threads
 from actnerf_lite.configs import RecoveryConfig
 from actnerf_lite.lie import exp_so3
 from actnerf_lite.progress import track
@@ -325,18 +325,6 @@ def _one_run(f: PoseLoss, referee: PoseLoss, cfg: RecoveryConfig, name: str, x0:
         x = _run_scipy(name, f, x0, cfg.max_evals)
     T = pose_from_x(x, f.T_nominal)
     return RunResult(name, k, referee.pose_loss(T), T, time.perf_counter() - t0, f.n_evals, f.trace)
-
-
-@contextmanager
-def torch_threads(n: int | None):
-    """Temporarily set torch's intra-op thread count (None: leave it)."""
-    old = torch.get_num_threads()
-    if n:
-        torch.set_num_threads(n)
-    try:
-        yield
-    finally:
-        torch.set_num_threads(old)
 
 
 def check_config(cfg: RecoveryConfig) -> RecoveryConfig:

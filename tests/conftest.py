@@ -11,8 +11,8 @@ import pytest  # noqa: E402
 def rubiks_sphere():
     """A small, well-fitted Rubik's cube ensemble trained on views from all around (shared by the
     grasping and pose-recovery tests)."""
+    from actnerf_lite.config import torch_threads
     from actnerf_lite.ensemble import FitConfig
-    from actnerf_lite.pose_recovery import torch_threads
     from actnerf_lite.training import fit_object
 
     with torch_threads(1):

@@ -22,8 +22,8 @@ from actnerf_lite.sim.workcell import resting_pose
 @pytest.fixture(scope="module")
 def spam_run():
     """A small Spam-can model fitted on views from all around."""
+    from actnerf_lite.config import torch_threads
     from actnerf_lite.ensemble import FitConfig
-    from actnerf_lite.pose_recovery import torch_threads
     from actnerf_lite.training import fit_object
 
     with torch_threads(1):
