@@ -20,6 +20,7 @@ from __future__ import annotations
 
 import functools
 import math
+import warnings
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Callable
@@ -559,8 +560,32 @@ def _check_size(size: float | None) -> None:
         raise ValueError(f"size must be a positive number of metres (largest extent), got {size!r}")
 
 
+def missing_textures(path: Path) -> list[Path]:
+    """The material libraries (``mtllib``) and colour textures (``map_Kd``) an OBJ names that are
+    not on disk (trimesh then loads the mesh untextured without a word)."""
+    if path.suffix.lower() != ".obj":
+        return []
+    missing = []
+    for line in path.read_text(errors="ignore").splitlines():
+        if not line.startswith("mtllib"):
+            continue
+        mtl = path.parent / line.split(None, 1)[1].strip()
+        if not mtl.is_file():
+            missing.append(mtl)
+            continue
+        for entry in mtl.read_text(errors="ignore").splitlines():
+            parts = entry.split()
+            if parts and parts[0] == "map_Kd" and not (mtl.parent / parts[-1]).is_file():
+                missing.append(mtl.parent / parts[-1])
+    return missing
+
+
 def _load_user_mesh(path: Path) -> ObjectModel:
     """A user's OBJ (or any format trimesh reads), recentred on its bounding box, units kept."""
+    for file in missing_textures(path):
+        warnings.warn(f"{path} names {file.name}, which is not in {file.parent}: the object will be rendered "
+                      "in one flat colour. Put the file next to the OBJ (or fix its name in the .mtl).",
+                      UserWarning, stacklevel=3)
     mesh = trimesh.load(path, force="mesh", process=False)
     if len(mesh.faces) == 0:
         raise ValueError(f"{path} holds no triangles")

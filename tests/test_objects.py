@@ -3,6 +3,7 @@ from __future__ import annotations
 
 import itertools
 import math
+import warnings
 
 import numpy as np
 import pytest
@@ -127,6 +128,17 @@ def test_rescale_named_object():
     obj = load_object("cheezit", size=0.1)
     assert obj.extents.max() == pytest.approx(0.1)
     np.testing.assert_allclose(obj.extents / obj.extents.max(), np.array(STATED["cheezit"]) / 0.21, atol=1e-6)
+
+
+def test_a_missing_texture_is_named_in_a_warning(tmp_path):
+    path = load_object("spam").export(tmp_path / "spam")
+    (path.parent / "texture.png").unlink()
+    with pytest.warns(UserWarning, match="names texture.png, which is not in"):
+        user = load_object(str(path))
+    assert np.ptp(user.texture.reshape(-1, 3), axis=0).max() == 0  # rendered in one flat colour
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")  # a complete export loads without a warning
+        load_object(str(load_object("spam").export(tmp_path / "ok")))
 
 
 def test_user_obj_round_trip(tmp_path):
