@@ -15,8 +15,10 @@ SECTIONS: dict[str, str] = {
 }
 #: Budgets of the budget sections (paper V-C).
 BUDGETS: dict[str, float] = {"budget_noflip": 2.0, "budget_flip": 3.0}
-#: Grasp success rate (%) on the final models (paper Fig. 7 and abstract).
-PAPER_GSR: dict[str, float] = {"ours_flip": 71.0, "activenerf": 0.0}
+#: Grasp success rate (%) on the final models (paper Fig. 7 and abstract), by the GSR table's
+#: policy labels (``<policy>[_flip]``); the paper's ActiveNeRF figure is for its runs with the
+#: protocol's flip and without alike.
+PAPER_GSR: dict[str, float] = {"ours_flip": 71.0, "activenerf": 0.0, "activenerf_flip": 0.0}
 
 #: Paper Table I: section -> policy -> object -> (PSNR, sd, F-score x10, sd).
 PAPER_TABLE1: dict[str, dict[str, dict[str, tuple[float, float, float, float]]]] = {
