@@ -114,7 +114,9 @@ def summarise(cells: dict[tuple[str, str], list[dict]], rows: Sequence[str], obj
 
 def _fmt(cell: tuple[float, float, int]) -> str:
     mean, sd, n = cell
-    return "—" if n == 0 else f"{mean:.1f} ± {sd:.1f}"
+    if n == 0:
+        return "—"
+    return f"{mean:.1f}" if n == 1 else f"{mean:.1f} ± {sd:.1f}"  # one run has no spread
 
 
 def _paper(paper: dict | None, obj: str, k: int, objects: Sequence[str] = ()) -> str:
