@@ -234,7 +234,12 @@ def reproduce(name: str, sections: Sequence[str], objects: Sequence[str] | None 
     out.mkdir(parents=True, exist_ok=True)
     n_done = sum(summaries[s][r]["total"]["runs"] for s in sections for r in rows)
     n_all = sum(len(c) for c in per_section.values())
-    note = (f"{n_done} of {n_all} runs finished ({len(seeds)} seed(s), {base.iterations} iterations, "
+    budgeted = [s for s in sections if s in BUDGETS]
+    its = (f"{base.iterations} iterations" if len(budgeted) < len(sections) else "")
+    if budgeted:
+        its += ("; budget rows " if its else "") + (f"up to {max(base.iterations, BUDGET_MAX_ITERATIONS)} iterations, "
+                                                   "stopped by the budget")
+    note = (f"{n_done} of {n_all} runs finished ({len(seeds)} seed(s), {its}, "
             f"{base.image_size} px, {base.members} members; cells: mean ± sd over seeds, the paper's value in "
             "brackets; F* = F-score x 10, tau 2.5 mm; ActiveNeRF's flip is the protocol's external one, with "
             "the true pose). Runs: `" + str(root) + "`.")
