@@ -1,4 +1,4 @@
-"""Grasp generation, pruning and the score G_s (issue 5) on a small fitted fixture model."""
+"""Grasp generation, pruning and the score G_s (paper IV-E, eq. 9) on a small fitted fixture model."""
 from __future__ import annotations
 
 import copy
