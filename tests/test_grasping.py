@@ -1,4 +1,4 @@
-"""Grasp generation, pruning and the score G_s (paper IV-E, eq. 9) on a small fitted fixture model."""
+"""Grasp generation, pruning and the score G_s (paper IV-C, eq. 9) on a small fitted fixture model."""
 from __future__ import annotations
 
 import copy
