@@ -234,7 +234,9 @@ def load_model(path: str | Path):
         from actnerf_lite.activenerf import ActiveNeRF
 
         return ActiveNeRF.from_state_dict(state)
-    return NerfEnsemble.load(path)
+    if isinstance(state, dict):
+        return NerfEnsemble.from_state_dict(state)  # checks the format tag, with a clear error
+    return NerfEnsemble.load(path)  # not read: the loader says why (missing, refused, foreign)
 
 
 def below_views(folder: str | Path, n: int = 4, path: str | Path | None = None):
