@@ -287,4 +287,7 @@ class LoopConfig:
     min_shell_radius: float = 0.25  # metres; the paper's 0.35 m framed 800 px images
     recovery_views: int = 4
     pose_noise: bool = False  # robustness studies: images from a pose 7 mm / 3 deg off the stored one
+    # ablation: after the robot's flip, believe the simulator's true pose instead of re-acquiring it
+    # (what ActiveNeRF's protocol is given, paper V-B); the run folder ends in _oracle
+    oracle_pose: bool = False
     threads: int | None = None  # torch threads (None: torch's choice; sweeps use 1, see actnerf_lite.sweeps)

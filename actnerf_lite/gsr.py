@@ -52,8 +52,11 @@ from actnerf_lite.protocols import LOOSE, write_table
 
 #: The failure classes of a placement, in the order they are reported.
 OUTCOMES: tuple[str, ...] = ("ok", "pose", "no grasp", "no plan", "slipped", "dropped", "capture", "other")
-#: Widest horizontal extent of a resting object the gripper is asked to span (8 cm opening, 5 mm spare).
-MAX_SPAN_M = 0.075
+#: Spare opening a resting object must leave the gripper: a face is graspable when its narrower
+#: horizontal extent is at most the Panda's 8 cm opening (``sim.arms.MAX_OPENING_M``) less this,
+#: the bound the flip applies to a grasp too (the mug's 7.8 cm body fits; the grasp generator
+#: keeps 5 mm free on the *model's* width, ``grasping.MAX_WIDTH_M``).
+SPAN_SPARE_M = 0.001
 
 
 @dataclass
@@ -86,15 +89,16 @@ class Attempt:
 
 def graspable_faces(obj) -> tuple[str, ...]:
     """The resting faces of ``obj`` (keys of ``sim.workcell.RESTING_FACES``) on which a lateral
-    grasp can span it: its narrower horizontal extent there is at most :data:`MAX_SPAN_M` (the
-    Cheez-It box lying flat is 16 x 21 cm across, the mug on its side 8 x 11 cm, and rolls)."""
+    grasp can span it: its narrower horizontal extent there is at most the gripper's opening less
+    :data:`SPAN_SPARE_M` (the Cheez-It box lying flat is 16 x 21 cm across: not graspable)."""
+    from actnerf_lite.sim.arms import MAX_OPENING_M
     from actnerf_lite.sim.workcell import RESTING_FACES
 
     ext = np.asarray(obj.extents, float)
     out = []
     for face, (_, down) in RESTING_FACES.items():
         up_i = int(np.argmax(np.abs(down)))
-        if min(e for i, e in enumerate(ext) if i != up_i) <= MAX_SPAN_M:
+        if min(e for i, e in enumerate(ext) if i != up_i) <= MAX_OPENING_M - SPAN_SPARE_M:
             out.append(face)
     return tuple(out)
 
@@ -267,7 +271,8 @@ def gsr(run_folders: list[Path], config: GSRConfig | None = None, out_dir: str |
         progress: bool = True) -> dict:
     """Grasp success rate of each run folder's final model, aggregated per policy; writes
     ``gsr.md``, ``gsr.csv`` (one row per run folder, then one per policy) and
-    ``gsr_placements.csv`` into ``out_dir``. Returns a summary (``rows``, ``per_policy`` %)."""
+    ``gsr_placements.csv`` into ``out_dir``. Returns a summary: ``rows``, and ``per_policy``, the
+    % per ``"<object>/<policy>"``."""
     from actnerf_lite.sim.workcell import Workcell
 
     cfg = config if config is not None else GSRConfig()
@@ -296,11 +301,11 @@ def gsr(run_folders: list[Path], config: GSRConfig | None = None, out_dir: str |
                     "outcome": a.outcome, "rot_err_deg": a.rot_err_deg, "pos_err_mm": 1000 * a.pos_err_m,
                     "grasp_score": a.grasp_score, "lift_cm": 100 * a.lift_m, "held_s": a.held_s,
                     "seconds": a.seconds, "reason": a.reason} for i, a in enumerate(tries)]
-        per_policy.setdefault(label, []).extend(tries)
-    for label, tries in per_policy.items():
+        per_policy.setdefault((name, label), []).extend(tries)
+    for (name, label), tries in per_policy.items():  # one row per object and policy: pooling objects would hide them
         counts = Counter(a.outcome for a in tries)
-        rows.append({"run": "all", "object": ",".join(sorted({r["object"] for r in rows if r["policy"] == label})),
-                     "policy": label, "placements": len(tries), "gsr_pct": 100.0 * counts["ok"] / len(tries),
+        rows.append({"run": "all", "object": name, "policy": label, "placements": len(tries),
+                     "gsr_pct": 100.0 * counts["ok"] / len(tries),
                      **{f"n_{o.replace(' ', '_')}": counts[o] for o in OUTCOMES[1:]},
                      "paper_gsr_pct": PAPER_GSR.get(label, float("nan"))})
     seconds = time.perf_counter() - t_start
@@ -313,7 +318,8 @@ def gsr(run_folders: list[Path], config: GSRConfig | None = None, out_dir: str |
     md, csv_path = write_table(rows, Path(out_dir), "gsr", note)
     write_table(places, Path(out_dir), "gsr_placements", "Every placement.")
     return {"table": "gsr", "rows": rows, "seconds": seconds, "markdown": str(md), "csv": str(csv_path),
-            "per_policy": {k: 100.0 * sum(a.ok for a in v) / len(v) for k, v in per_policy.items()},
+            "per_policy": {f"{obj}/{label}": 100.0 * sum(a.ok for a in v) / len(v)
+                           for (obj, label), v in per_policy.items()},
             "placements_csv": str(Path(out_dir) / "gsr_placements.csv")}
 
 

@@ -108,12 +108,15 @@ def check_config(cfg: LoopConfig) -> LoopConfig:
 
 def default_run_dir(cfg: LoopConfig, root: str | Path = "runs") -> Path:
     """``runs/<object>_<policy>[_flip]_s<seed>``, with ``_<measure>`` after the policy for a
-    measure other than RGB variance and ``_b<budget>`` at the end for a budgeted run."""
+    measure other than RGB variance, ``_b<budget>`` at the end for a budgeted run and ``_oracle``
+    for one that is given the true pose after its flip."""
     name = Path(cfg.object).stem if Path(cfg.object).suffix else cfg.object
     policy = cfg.policy if cfg.measure == "rgb" else f"{cfg.policy}_{cfg.measure}"
     folder = run_name(name, policy, cfg.flip, cfg.seed)
     if cfg.budget is not None:
         folder += f"_b{cfg.budget:g}"
+    if cfg.oracle_pose:
+        folder += "_oracle"
     return Path(root) / folder
 
 
@@ -433,7 +436,7 @@ class ActiveLearningLoop:
         # the reference: the same recovery views of the object where the robot knows it is (the
         # loss a correct recovery can reach with this model; training views would flatter it)
         config = RecoveryConfig.loop()
-        before = self._recovery_captures(T_before, 20.0, "reference")
+        before = [] if self.cfg.oracle_pose else self._recovery_captures(T_before, 20.0, "reference")
         reference = pose_loss(self.learner, before, self.intr, T_before, config) if before else float("nan")
         res = self.wc.flip(grasp)
         self._record_frame("flip")
@@ -445,7 +448,10 @@ class ActiveLearningLoop:
         self._truth_ref = self.truth.object_pose()  # the flip moved it on purpose; moves must not
         nominals = [res.T_world_obj_intended] if res.ok else [res.T_world_obj_intended, T_before]
         self.wc.set_believed_object_pose(nominals[0])  # the recovery moves plan around it
-        recovery = self._recover(nominals, reference, config)
+        if self.cfg.oracle_pose:  # the ablation: no re-acquisition, the simulator's truth
+            recovery = {"T_world_obj": self.truth.object_pose(), "recovery_trusted": True, "oracle": True}
+        else:
+            recovery = self._recover(nominals, reference, config)
         self.wc.set_believed_object_pose(recovery["T_world_obj"])
         rot, pos = self.truth.object_pose_error(recovery.pop("T_world_obj"))
         info.update(recovery, true_rot_err_deg=rot, true_pos_err_m=pos)

@@ -80,6 +80,9 @@ def test_placements_cycle_through_the_faces_the_gripper_can_span():
     # spam is 10.2 x 5.1 x 8.3 cm: on its y faces it is 10.2 x 8.3 cm across, wider than the 8 cm hand
     assert graspable_faces(spam) == ("upright", "upside_down", "side_+x", "side_-x")
     assert graspable_faces(cheezit) == ("upright", "upside_down", "side_+y", "side_-y")  # 6 x 15.8 x 21 cm
+    # the mug's 7.8 cm body fits the 8 cm hand standing or lying along its handle's axis; across
+    # the handle (10.8 cm) it does not
+    assert graspable_faces(load_object("mug")) == ("upright", "upside_down", "side_+x", "side_-x")
     cfg = GSRConfig(n_placements=6, offset_m=0.02, yaw_prior_deg=20.0)
     ps = placements(spam, cfg, seed=3)
     assert [p.face for p in ps] == ["upright", "upside_down", "side_+x", "side_-x", "upright", "upside_down"]
@@ -104,7 +107,8 @@ def test_gsr_runs_the_whole_chain_on_one_placement(run_folder, tmp_path):
     run_row, policy_row = out["rows"]
     assert run_row["run"] == "spam_ours_flip_s0" and policy_row["run"] == "all"
     assert run_row["policy"] == policy_row["policy"] == "ours_flip" and run_row["paper_gsr_pct"] == 71.0
-    assert run_row["gsr_pct"] == (100.0 if place["ok"] == "True" else 0.0) == out["per_policy"]["ours_flip"]
+    assert policy_row["object"] == "spam"  # per object and policy, never pooled over objects
+    assert run_row["gsr_pct"] == (100.0 if place["ok"] == "True" else 0.0) == out["per_policy"]["spam/ours_flip"]
     assert "gsr_pct" in (tmp_path / "gsr.md").read_text() and (tmp_path / "gsr.csv").is_file()
     # the registry's entry finds the same folder under runs_root
     fn, config_cls = TABLES["gsr"]

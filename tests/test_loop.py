@@ -12,7 +12,7 @@ import pytest
 
 from actnerf_lite import geometry as geo
 from actnerf_lite.configs import LoopConfig
-from actnerf_lite.loop import ActiveLearningLoop, run
+from actnerf_lite.loop import ActiveLearningLoop, default_run_dir, run
 from actnerf_lite.runfolder import RunFolder
 
 
@@ -216,3 +216,25 @@ def test_activenerf_gets_the_protocols_external_flip_with_the_true_pose(tmp_path
         assert loop.step().get("flip") is None  # one flip only
     finally:
         loop.close()
+
+
+def test_the_oracle_pose_ablation_believes_the_true_pose_after_the_flip(tmp_path, monkeypatch):
+    from actnerf_lite.sim.flip import default_grasp, intended_flip_pose
+
+    def always_the_default_grasp(self):
+        grasp = default_grasp(self.wc.obj, self.wc.believed_object_pose)
+        pose = intended_flip_pose(grasp, self.wc.believed_object_pose, self.wc.obj, self.wc.layout)
+        return grasp, pose, {"flip_possible": True, "score": float("nan"), "threshold": float("nan")}
+
+    monkeypatch.setattr(ActiveLearningLoop, "_grasp_check", always_the_default_grasp)
+    cfg = tiny(object="cheezit", policy="random", flip=True, iterations=1, oracle_pose=True)
+    assert default_run_dir(cfg, tmp_path).name == "cheezit_random_flip_s0_oracle"
+    run(cfg, tmp_path / "o")
+    rec = RunFolder(tmp_path / "o").records()[1]  # [0] is the start
+    flip = rec["flip"]
+    assert rec["kind"] == "flip" and flip["executed"] and flip["oracle"], flip
+    # no re-acquisition: no recovery (or reference) captures, and the belief is the truth
+    assert flip["true_rot_err_deg"] < 1e-6 and flip["true_pos_err_m"] < 1e-9
+    assert rec["believed_object_error"]["rot_deg"] < 0.5 and rec["believed_object_error"]["pos_m"] < 0.001
+    assert not list((tmp_path / "o" / "captures").glob("*recovery*"))
+    assert not list((tmp_path / "o" / "captures").glob("*reference*"))
