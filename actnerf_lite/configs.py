@@ -178,7 +178,8 @@ class SweepConfig:
     ``rows``: the policies (Table I, budgets) or the uncertainty measures (Table II); None: all.
     ``use_ray``: send the runs to Ray (``address`` of a running cluster, None: a local one), else
     they run one after another in this process. ``run_missing=False`` builds the tables from the
-    runs that have finished and runs nothing (a partial table, n per cell).
+    runs that have finished and runs nothing (a partial table, n per cell). ``runs_root``: where
+    the run folders are (None: ``<out>/runs``), e.g. to tabulate one sweep's runs several ways.
     """
 
     seeds: tuple[int, ...] = field(default_factory=lambda: fast_or((0, 1, 2), (0,)))
@@ -187,6 +188,7 @@ class SweepConfig:
     use_ray: bool = False
     address: str | None = None
     run_missing: bool = True  # False: tabulate the finished runs only, run nothing
+    runs_root: str | None = None  # the run folders (None: <out>/runs)
 
 
 @dataclass

@@ -200,7 +200,7 @@ def reproduce(name: str, sections: Sequence[str], objects: Sequence[str] | None 
               config: SweepConfig | None = None, out_dir: str | Path = "results", base: LoopConfig | None = None,
               run: bool = True, by: str = "policy") -> dict:
     """Run (unless ``run=False``) and tabulate one of the loop tables: the runs go into
-    ``out_dir/runs`` (finished ones are read, interrupted ones resumed), ``<name>.md`` and
+    ``out_dir/runs`` or ``config.runs_root`` (finished ones are read, interrupted ones resumed), ``<name>.md`` and
     ``<name>.csv`` into ``out_dir``; returns a summary. ``base``: the loop settings every run
     starts from (default :class:`LoopConfig`'s)."""
     from actnerf_lite.sweeps import run_many
@@ -215,7 +215,7 @@ def reproduce(name: str, sections: Sequence[str], objects: Sequence[str] | None 
     objects, seeds = _objects(objects), tuple(cfg.seeds)
     base = replace(base or LoopConfig(), iterations=cfg.iterations)
     out = Path(out_dir)
-    root = out / "runs"
+    root = Path(cfg.runs_root) if cfg.runs_root else out / "runs"
     per_section = {s: section_configs(s, objects, rows, seeds, base, by) for s in sections}
     if run and cfg.run_missing:
         run_many([c for cfgs in per_section.values() for c in cfgs], root, use_ray=cfg.use_ray, address=cfg.address)

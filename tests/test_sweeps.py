@@ -106,6 +106,10 @@ def test_summaries_rebuild_the_same_table_without_running(tmp_path):
     again = table1(objects=("rubiks",), config=replace(cfg, run_missing=False), out_dir=tmp_path / "slim",
                    base=tiny())
     assert again["summary"] == first["summary"] and again["runs_finished"] == 2
+    # the same runs tabulated into another folder, read where they are
+    slim = replace(cfg, run_missing=False, runs_root=str(tmp_path / "slim" / "runs"))
+    elsewhere = table1(objects=("rubiks",), config=slim, out_dir=tmp_path / "other", base=tiny())
+    assert elsewhere["summary"] == first["summary"] and not (tmp_path / "other" / "runs").exists()
     assert (tmp_path / "slim" / "table1_unexposed_flip_vs_noflip.png").stat().st_size > 0
 
 

@@ -57,7 +57,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                     help=f"seed of table3 and gsr ({default_text(Table3Config, 'seed')})")
     g = parser.add_argument_group("gsr")
     g.add_argument("--runs-root", default=None, metavar="DIR",
-                   help=f"the run folders to test (finished, with model.pt; {default_text(GSRConfig, 'runs_root')})")
+                   help="gsr: the run folders to test (finished, with model.pt; "
+                        f"{default_text(GSRConfig, 'runs_root')}); table1/budget/table2: where the run "
+                        "folders are (default OUT/runs)")
     g.add_argument("--placements", type=int, default=None,
                    help=f"placements per run folder ({default_text(GSRConfig, 'n_placements')})")
 
