@@ -160,15 +160,17 @@ def test_the_flip_branch_frame_is_the_pose_the_executed_flip_reaches():
         wc.close()
 
 
-def test_the_underside_is_learned_after_a_flip(tmp_path, monkeypatch):
+def _always_the_default_grasp(loop):
+    """A grasp check that always offers the flip of the workcell's default grasp."""
     from actnerf_lite.sim.flip import default_grasp, intended_flip_pose
 
-    def always_the_default_grasp(self):
-        grasp = default_grasp(self.wc.obj, self.wc.believed_object_pose)
-        pose = intended_flip_pose(grasp, self.wc.believed_object_pose, self.wc.obj, self.wc.layout)
-        return grasp, pose, {"flip_possible": True, "score": float("nan"), "threshold": float("nan")}
+    grasp = default_grasp(loop.wc.obj, loop.wc.believed_object_pose)
+    pose = intended_flip_pose(grasp, loop.wc.believed_object_pose, loop.wc.obj, loop.wc.layout)
+    return grasp, pose, {"flip_possible": True, "score": float("nan"), "threshold": float("nan")}
 
-    monkeypatch.setattr(ActiveLearningLoop, "_grasp_check", always_the_default_grasp)
+
+def test_the_underside_is_learned_after_a_flip(tmp_path, monkeypatch):
+    monkeypatch.setattr(ActiveLearningLoop, "_grasp_check", _always_the_default_grasp)
     # the Cheez-It box at 48 px: big enough in the image for a 5 degree turn to show
     cfg = tiny(object="cheezit", policy="random", flip=True, iterations=3, eval_every=1, image_size=48,
                initial_steps=100, steps_per_iteration=20)
@@ -219,14 +221,7 @@ def test_activenerf_gets_the_protocols_external_flip_with_the_true_pose(tmp_path
 
 
 def test_the_oracle_pose_ablation_believes_the_true_pose_after_the_flip(tmp_path, monkeypatch):
-    from actnerf_lite.sim.flip import default_grasp, intended_flip_pose
-
-    def always_the_default_grasp(self):
-        grasp = default_grasp(self.wc.obj, self.wc.believed_object_pose)
-        pose = intended_flip_pose(grasp, self.wc.believed_object_pose, self.wc.obj, self.wc.layout)
-        return grasp, pose, {"flip_possible": True, "score": float("nan"), "threshold": float("nan")}
-
-    monkeypatch.setattr(ActiveLearningLoop, "_grasp_check", always_the_default_grasp)
+    monkeypatch.setattr(ActiveLearningLoop, "_grasp_check", _always_the_default_grasp)
     cfg = tiny(object="cheezit", policy="random", flip=True, iterations=1, oracle_pose=True)
     assert default_run_dir(cfg, tmp_path).name == "cheezit_random_flip_s0_oracle"
     run(cfg, tmp_path / "o")
