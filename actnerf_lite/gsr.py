@@ -269,8 +269,8 @@ def attempt(wc, model, placement: Placement, config: GSRConfig) -> Attempt:
 # ------------------------------------------------------------------------------------ the table
 def gsr(run_folders: list[Path], config: GSRConfig | None = None, out_dir: str | Path = ".",
         progress: bool = True) -> dict:
-    """Grasp success rate of each run folder's final model, aggregated per policy; writes
-    ``gsr.md``, ``gsr.csv`` (one row per run folder, then one per policy) and
+    """Grasp success rate of each run folder's final model, aggregated per object and policy;
+    writes ``gsr.md``, ``gsr.csv`` (one row per run folder, then one per object and policy) and
     ``gsr_placements.csv`` into ``out_dir``. Returns a summary: ``rows``, and ``per_policy``, the
     % per ``"<object>/<policy>"``."""
     from actnerf_lite.sim.workcell import Workcell
