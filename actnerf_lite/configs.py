@@ -56,6 +56,9 @@ class FitConfig:
     carve_votes: int = 2  # views that must see a cell as background before it is carved empty
     warmup_steps: int = 30  # steps after each space carving before the occupancy follows the density
     occupancy_every: int = 16  # refresh the occupancy grid every this many steps
+    #: Adam learning rate of the pose groups' corrections (actnerf_lite.pose_refinement; metres and
+    #: radians, decayed like ``lr``); 0 keeps every view at its stored pose
+    pose_lr: float = 1e-3
 
 
 #: The view-selection policies (:func:`actnerf_lite.policies.make_policy`): ours (paper IV-C), the
@@ -292,4 +295,8 @@ class LoopConfig:
     # ablation: after the robot's flip, believe the simulator's true pose instead of re-acquiring it
     # (what ActiveNeRF's protocol is given, paper V-B); the run folder ends in _oracle
     oracle_pose: bool = False
+    # train one rigid correction of the re-acquired pose with the model after each flip (joint pose
+    # refinement, actnerf_lite.pose_refinement); False (folder suffix _norefine) keeps the
+    # re-acquired pose for good, as the paper does
+    refine_pose: bool = True
     threads: int | None = None  # torch threads (None: torch's choice; sweeps use 1, see actnerf_lite.sweeps)

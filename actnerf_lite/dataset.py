@@ -26,16 +26,19 @@ class View:
     T_obj_cam: np.ndarray
     intr: Intrinsics
     segmented: bool = True  # when True, pixels outside the mask are set to black for training
+    group: int = 0  # pose group: 0 before any flip, k after the k-th (see actnerf_lite.pose_refinement)
 
 
 @dataclass
 class RayBatchPool:
-    """All training rays flattened: origins/dirs (R, 3), target rgb (R, 3), mask (R,)."""
+    """All training rays flattened: origins/dirs (R, 3), target rgb (R, 3), mask (R,), and the pose
+    group of each ray's view, group (R,) long."""
 
     origins: torch.Tensor
     dirs: torch.Tensor
     rgb: torch.Tensor
     mask: torch.Tensor
+    group: torch.Tensor
 
     def __len__(self) -> int:
         return self.origins.shape[0]
@@ -51,8 +54,9 @@ class ViewDataset:
         return len(self.views)
 
     def add(self, rgb: np.ndarray, mask: np.ndarray, T_obj_cam: np.ndarray, intr: Intrinsics,
-            segmented: bool = True) -> None:
-        """Add one view given in the object frame. ``rgb`` may be uint8 or float in [0, 1]."""
+            segmented: bool = True, group: int = 0) -> None:
+        """Add one view given in the object frame. ``rgb`` may be uint8 or float in [0, 1];
+        ``group`` is its pose group (0: the frame that defines the model)."""
         rgb = np.asarray(rgb)
         if rgb.dtype == np.uint8:
             rgb = rgb.astype(np.float32) / 255.0
@@ -65,13 +69,15 @@ class ViewDataset:
         if not np.all(np.isfinite(rgb)):
             raise ValueError("image contains NaN or inf")
         T = check_finite_pose(T_obj_cam, "camera pose")
-        self.views.append(View(rgb, mask, T.copy(), intr, segmented))
+        if int(group) < 0:
+            raise ValueError(f"a pose group is a count of flips, >= 0; got {group}")
+        self.views.append(View(rgb, mask, T.copy(), intr, segmented, int(group)))
 
     def add_world(self, rgb: np.ndarray, mask: np.ndarray, T_world_cam: np.ndarray,
-                  T_world_obj: np.ndarray, intr: Intrinsics, segmented: bool = True) -> None:
+                  T_world_obj: np.ndarray, intr: Intrinsics, segmented: bool = True, group: int = 0) -> None:
         """Add a view whose camera pose is known in the world frame, through the believed object pose."""
         T_obj_cam = invert(check_finite_pose(T_world_obj, "object pose")) @ check_finite_pose(T_world_cam)
-        self.add(rgb, mask, T_obj_cam, intr, segmented)
+        self.add(rgb, mask, T_obj_cam, intr, segmented, group)
 
     def extend(self, rgbs: np.ndarray, masks: np.ndarray, poses: np.ndarray, intr: Intrinsics,
                segmented: bool = True) -> None:
@@ -84,8 +90,14 @@ class ViewDataset:
         """Camera poses in the object frame, (N, 4, 4)."""
         return np.stack([v.T_obj_cam for v in self.views]) if self.views else np.zeros((0, 4, 4))
 
+    @property
+    def groups(self) -> np.ndarray:
+        """Each view's pose group, (N,) int."""
+        return np.array([v.group for v in self.views], dtype=int)
+
     def ray_pool(self, half_size: float, device: torch.device | str = "cpu") -> RayBatchPool:
-        """Every ray of every view that passes through the modelled cube, flattened.
+        """Every ray of every view that passes through the modelled cube, flattened (at the stored
+        cameras; a pose group's correction of a few millimetres is applied by the trainer).
 
         Segmented views train on the object with a black background; unsegmented views train on
         the raw image (table, robots and all) with the whole image counted as "object" for the
@@ -104,6 +116,7 @@ class ViewDataset:
             else:
                 mask = torch.ones_like(mask)
             _, _, hit = ray_box_intersect(o, d, half_size)
-            chunks.append((o[hit], d[hit], rgb[hit], mask[hit]))
+            group = torch.full((int(hit.sum()),), v.group, dtype=torch.long, device=device)
+            chunks.append((o[hit], d[hit], rgb[hit], mask[hit], group))
         cat = [torch.cat(parts) for parts in zip(*chunks)]
-        return RayBatchPool(cat[0], cat[1], cat[2], cat[3].float())
+        return RayBatchPool(cat[0], cat[1], cat[2], cat[3].float(), cat[4])

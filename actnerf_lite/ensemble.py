@@ -30,6 +30,7 @@ from actnerf_lite.config import fast_or
 from actnerf_lite.configs import FitConfig
 from actnerf_lite.dataset import ViewDataset
 from actnerf_lite.fields import VoxelEnsembleField
+from actnerf_lite.pose_refinement import GroupCorrections
 from actnerf_lite.progress import progress as progress_report
 from actnerf_lite.rendering import RayOutputs, render_rays
 
@@ -72,19 +73,21 @@ class EnsembleRender:
         return self.depth.var(0, unbiased=False)
 
 
-def carve_occupancy(points: torch.Tensor, dataset: ViewDataset, dilate_px: int = 2, min_votes: int = 1) -> torch.Tensor:
+def carve_occupancy(points: torch.Tensor, dataset: ViewDataset, dilate_px: int = 2, min_votes: int = 1,
+                    poses: np.ndarray | None = None) -> torch.Tensor:
     """Space carving: a point is empty when at least ``min_votes`` segmented views see it outside
     the object's mask (dilated by ``dilate_px`` pixels); 2 votes keep one bad mask from carving the
     object. Points seen by fewer views, or only by unsegmented views, stay occupied. (P,) bool.
+    ``poses`` (N, 4, 4) replaces the views' stored cameras (e.g. the pose-corrected ones).
     """
     from scipy.ndimage import binary_dilation
 
     pts = points.cpu().numpy().astype(float)
     votes = np.zeros(len(pts), dtype=int)
-    for v in dataset.views:
+    for i, v in enumerate(dataset.views):
         if not v.segmented:
             continue
-        uv = project_points(pts, v.T_obj_cam, v.intr)
+        uv = project_points(pts, v.T_obj_cam if poses is None else poses[i], v.intr)
         ok = np.isfinite(uv).all(1)
         u = np.floor(np.nan_to_num(uv[:, 0], nan=-1)).astype(int)
         w = np.floor(np.nan_to_num(uv[:, 1], nan=-1)).astype(int)
@@ -121,6 +124,8 @@ class NerfEnsemble:
         self.steps_since_carve = 0
         # the space carving of those views (cells no view saw as background), (occ_res^3,) bool
         self.carved = torch.ones_like(self.field.occupancy)
+        # one trained rigid correction per pose group after the first (views taken after a flip)
+        self.pose_corrections = GroupCorrections(self.device)
 
     @property
     def members(self) -> int:
@@ -139,15 +144,25 @@ class NerfEnsemble:
         """Reset the occupancy grid to the space carving of all of ``dataset``'s views; it follows
         the learned density again ``warmup_steps`` steps later (done by :meth:`fit` whenever the
         dataset has grown since the last reset)."""
-        carved = carve_occupancy(self.field.cell_centres(), dataset, min_votes=self.config.carve_votes)
+        carved = carve_occupancy(self.field.cell_centres(), dataset, min_votes=self.config.carve_votes,
+                                 poses=self.corrected_poses(dataset))
         self.carved = carved.to(self.device)
         self.field.occupancy.copy_(self.carved)
         self.carved_views = len(dataset)
         self.steps_since_carve = 0
 
+    def corrected_poses(self, dataset: ViewDataset) -> np.ndarray:
+        """The views' cameras with their pose group's correction applied, (N, 4, 4)."""
+        C = self.pose_corrections.numpy()
+        return np.stack([v.T_obj_cam if v.group == 0 or v.group > self.pose_corrections.groups
+                         else C[v.group] @ v.T_obj_cam for v in dataset.views])
+
     def fit(self, dataset: ViewDataset, steps: int | None = None, seconds: float | None = None,
             progress: bool = True, callback=None) -> FitReport:
         """Train all members on the dataset's rays (warm-started from the current state).
+
+        Views in pose groups >= 1 (taken after a flip) are trained at their group's correction,
+        which is trained too, at ``config.pose_lr`` (:mod:`actnerf_lite.pose_refinement`).
 
         Stops after ``steps`` steps or ``seconds`` wall seconds, whichever comes first; with
         neither, after ``config.steps`` steps. ``steps`` is the reproducible budget, ``seconds``
@@ -164,6 +179,9 @@ class NerfEnsemble:
             raise ValueError("no training ray passes through the object's cube: check the poses")
         cfg = self.config
         n = len(pool)
+        refine = cfg.pose_lr > 0 and bool((pool.group > 0).any())
+        if refine:
+            self.pose_corrections.ensure(int(pool.group.max()))
         if len(dataset) != self.carved_views:
             self.reset_occupancy(dataset)
         losses: list[float] = []
@@ -176,7 +194,10 @@ class NerfEnsemble:
             if seconds is not None and time.perf_counter() - t0 >= seconds:
                 break
             idx = torch.randint(0, n, (min(cfg.batch_rays, n),), device=self.device, generator=self.generator)
-            out = render_rays(self.field, pool.origins[idx], pool.dirs[idx], self.half_size,
+            origins, dirs = pool.origins[idx], pool.dirs[idx]
+            if refine:
+                origins, dirs = self.pose_corrections.apply(origins, dirs, pool.group[idx])
+            out = render_rays(self.field, origins, dirs, self.half_size,
                               cfg.n_samples, jitter=True, generator=self.generator, with_weights=False)
             target = pool.rgb[idx]
             # each member's mean squared error, summed over members (members train independently)
@@ -185,10 +206,12 @@ class NerfEnsemble:
                 loss = loss + cfg.mask_weight * ((out.opacity - pool.mask[idx][None]) ** 2).mean(-1).sum()
             self.optimizer.zero_grad(set_to_none=True)  # backward then hands over its fresh gradient
             loss.backward()
-            lr = cfg.lr * 0.5 ** (self.total_steps / cfg.lr_decay_steps)
+            decay = 0.5 ** (self.total_steps / cfg.lr_decay_steps)
             for group in self.optimizer.param_groups:
-                group["lr"] = lr
+                group["lr"] = cfg.lr * decay
             self.optimizer.step()
+            if refine:
+                self.pose_corrections.step(cfg.pose_lr * decay)
             step += 1
             self.total_steps += 1
             self.steps_since_carve += 1
@@ -272,6 +295,7 @@ class NerfEnsemble:
             "total_seconds": self.total_seconds,
             "carved_views": self.carved_views,
             "steps_since_carve": self.steps_since_carve,
+            "pose_corrections": self.pose_corrections.state_dict(),
         }
 
     def load_state_dict(self, state: dict) -> None:
@@ -294,6 +318,9 @@ class NerfEnsemble:
         self.total_seconds = float(state["total_seconds"])
         self.carved_views = int(state["carved_views"])
         self.steps_since_carve = int(state["steps_since_carve"])
+        self.pose_corrections = GroupCorrections(self.device)
+        if "pose_corrections" in state:  # saved before pose refinement: no groups
+            self.pose_corrections.load_state_dict(state["pose_corrections"])
 
     @classmethod
     def from_state_dict(cls, state: dict, device: torch.device | str | None = None) -> "NerfEnsemble":

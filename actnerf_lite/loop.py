@@ -14,12 +14,16 @@ One loop serves every policy::
                       to the policy's alternatives when it cannot be reached), the others at it
                       perturbed by 7 mm / 3 deg (the authors' protocol)
         learn         segment, add the images through the believed object pose, warm-started
-                      training for a fixed number of steps
+                      training for a fixed number of steps; after a re-acquired flip the new
+                      images form pose group 1, whose rigid correction trains with the model
+                      and moves the belief (actnerf_lite.pose_refinement; refine_pose=False
+                      keeps the re-acquired pose, as the paper does)
         evaluate      PSNR total / exposed / unexposed every few iterations and at the end
 
 The pose stored with each image is the pose the camera actually reached (forward kinematics of the
 measured joints), expressed through the *believed* object pose, so the only pose error in the
-training data is the object-pose estimate after a flip. The truth is read only for evaluation
+training data is the object-pose estimate after a flip, which the pose group's correction
+absorbs. The truth is read only for evaluation
 columns (believed vs true object pose) and for an evaluation-side check that no move disturbed
 the object.
 
@@ -108,8 +112,9 @@ def check_config(cfg: LoopConfig) -> LoopConfig:
 
 def default_run_dir(cfg: LoopConfig, root: str | Path = "runs") -> Path:
     """``runs/<object>_<policy>[_flip]_s<seed>``, with ``_<measure>`` after the policy for a
-    measure other than RGB variance, ``_b<budget>`` at the end for a budgeted run and ``_oracle``
-    for one that is given the true pose after its flip."""
+    measure other than RGB variance, ``_b<budget>`` at the end for a budgeted run, ``_oracle``
+    for one that is given the true pose after its flip and ``_norefine`` for one that keeps its
+    re-acquired pose without refining it."""
     name = Path(cfg.object).stem if Path(cfg.object).suffix else cfg.object
     policy = cfg.policy if cfg.measure == "rgb" else f"{cfg.policy}_{cfg.measure}"
     folder = run_name(name, policy, cfg.flip, cfg.seed)
@@ -117,6 +122,8 @@ def default_run_dir(cfg: LoopConfig, root: str | Path = "runs") -> Path:
         folder += f"_b{cfg.budget:g}"
     if cfg.oracle_pose:
         folder += "_oracle"
+    if cfg.flip and not cfg.refine_pose and not cfg.oracle_pose:
+        folder += "_norefine"
     return Path(root) / folder
 
 
@@ -176,6 +183,10 @@ class ActiveLearningLoop:
         self.iteration = -1  # the last finished iteration (0: the start)
         self.cost = 0.0
         self.flips_done = 0
+        # views are stored through the belief of their pose group (0 until a re-acquired flip):
+        # the group's trained correction then moves the belief (actnerf_lite.pose_refinement)
+        self.pose_group = 0
+        self.group_pose: np.ndarray | None = None  # the belief group pose_group's views are stored through
         self.stop_reason = ""
         self.replay_frames: list[np.ndarray] = []  # workcell qpos after each robot action
         self.replay_labels: list[str] = []
@@ -393,8 +404,8 @@ class ActiveLearningLoop:
         """Capture with the arm that moved last, segment, add through the believed object pose."""
         cap = self.wc.capture()
         mask = self._mask(cap)
-        T_wo = self.wc.believed_object_pose
-        self.dataset.add_world(cap.rgb, mask, cap.T_world_cam, T_wo, cap.intr)
+        T_wo = self.wc.believed_object_pose if self.group_pose is None else self.group_pose
+        self.dataset.add_world(cap.rgb, mask, cap.T_world_cam, T_wo, cap.intr, group=self.pose_group)
         self._save_capture(cap, mask, iteration, tag, geo.invert(T_wo) @ cap.T_world_cam)
         self._record_frame("capture")
         return cap
@@ -453,6 +464,8 @@ class ActiveLearningLoop:
         else:
             recovery = self._recover(nominals, reference, config)
         self.wc.set_believed_object_pose(recovery["T_world_obj"])
+        if self.cfg.refine_pose and not self.cfg.oracle_pose and hasattr(self.learner, "pose_corrections"):
+            self.pose_group, self.group_pose = self.flips_done, recovery["T_world_obj"].copy()
         rot, pos = self.truth.object_pose_error(recovery.pop("T_world_obj"))
         info.update(recovery, true_rot_err_deg=rot, true_pos_err_m=pos)
         return info
@@ -523,8 +536,14 @@ class ActiveLearningLoop:
 
     # ------------------------------------------------------------------ learning and metrics
     def _train(self, steps: int) -> None:
+        """Train; after a re-acquired flip, move the belief by the trained correction of its group."""
+        from actnerf_lite.pose_refinement import corrected_object_pose
+
         with self._phase("train"):
             self.learner.fit(self.dataset, steps=steps, progress=False)
+        if self.pose_group > 0 and self.learner.pose_corrections.groups >= self.pose_group:
+            C = self.learner.pose_corrections.numpy()[self.pose_group]
+            self.wc.set_believed_object_pose(corrected_object_pose(self.group_pose, C))
 
     def _psnr(self) -> dict:
         from actnerf_lite.metrics import evaluate_psnr
@@ -604,7 +623,7 @@ class ActiveLearningLoop:
         row = {"iteration": iteration, "tag": tag, "arm": cap.arm, "file": f"{stem}.png",
                "T_world_cam": np.round(cap.T_world_cam, 6)}
         if training:
-            row.update(view=n, T_obj_cam=np.round(T_obj_cam, 6))
+            row.update(view=n, T_obj_cam=np.round(T_obj_cam, 6), group=self.pose_group)
         append_jsonl(self.folder.captures_dir / ("captures.jsonl" if training else "recovery.jsonl"), row)
 
     def _title(self) -> str:
@@ -618,11 +637,14 @@ class ActiveLearningLoop:
             "view_mask": np.stack([v.mask for v in views]),
             "view_T_obj_cam": np.stack([v.T_obj_cam for v in views]),
             "view_segmented": np.array([v.segmented for v in views]),
+            "view_group": self.dataset.groups,
             "replay_qpos": np.stack(self.replay_frames) if self.replay_frames else np.zeros((0, self.wc.model.nq)),
         }
         wc_arrays, wc_state = _split_state(self.wc.get_state())
         arrays.update({f"wc_{k}": v for k, v in wc_arrays.items()})
         state = {"iteration": self.iteration, "cost": self.cost, "flips_done": self.flips_done,
+                 "pose_group": self.pose_group,
+                 "group_pose": None if self.group_pose is None else self.group_pose.tolist(),
                  "stop_reason": self.stop_reason, "rng": self.rng.bit_generator.state,
                  "truth_ref": self._truth_ref, "records": self.records, "seconds": self.seconds,
                  "replay_labels": self.replay_labels, "next_frame_time": self._next_frame_time,
@@ -639,12 +661,15 @@ class ActiveLearningLoop:
         learner_state, arrays, state = ckpt
         self.learner.load_state_dict(learner_state)
         intr = Intrinsics(self.cfg.image_size, self.cfg.image_size, self.intr.fovy_deg)
-        for rgb, mask, T, seg in zip(arrays["view_rgb"], arrays["view_mask"], arrays["view_T_obj_cam"],
-                                     arrays["view_segmented"]):
-            self.dataset.add(rgb, mask, T, intr, bool(seg))
+        groups = arrays.get("view_group", np.zeros(len(arrays["view_rgb"]), int))  # older runs: no groups
+        for rgb, mask, T, seg, g in zip(arrays["view_rgb"], arrays["view_mask"], arrays["view_T_obj_cam"],
+                                        arrays["view_segmented"], groups):
+            self.dataset.add(rgb, mask, T, intr, bool(seg), int(g))
         wc_arrays = {k[3:]: v for k, v in arrays.items() if k.startswith("wc_")}
         self.wc.set_state({**state["workcell"], **wc_arrays})
         self.iteration, self.cost, self.flips_done = state["iteration"], state["cost"], state["flips_done"]
+        self.pose_group = int(state.get("pose_group", 0))
+        self.group_pose = None if state.get("group_pose") is None else np.asarray(state["group_pose"], float)
         self.stop_reason = state["stop_reason"]
         self.rng.bit_generator.state = state["rng"]
         self._truth_ref = np.asarray(state["truth_ref"], float)

@@ -149,6 +149,43 @@ def plot_psnr_runs(runs: dict[str, str | Path], path: str | Path | None = None):
     return fig
 
 
+def plot_pose_error(runs: dict[str, str | Path], path: str | Path | None = None):
+    """The believed object pose's error (rotation in degrees, position in mm) against the iteration
+    for several runs ({label: folder}), flips marked: after a flip it starts at the re-acquisition's
+    error and, with pose refinement, falls as the pose group's correction trains. Returns the figure
+    (saved to ``path`` when given)."""
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(1, 2, figsize=(11, 3.8))
+    for n, (label, folder) in enumerate(runs.items()):
+        _, records, _ = load_run(folder)
+        it = [r["iteration"] for r in records if "believed_object_error" in r]
+        err = [r["believed_object_error"] for r in records if "believed_object_error" in r]
+        ax[0].plot(it, [e["rot_deg"] for e in err], "-o", ms=3, c=f"C{n}", label=label)
+        ax[1].plot(it, [1000 * e["pos_m"] for e in err], "-o", ms=3, c=f"C{n}", label=label)
+        for k in flip_iterations(records):
+            for a in ax:
+                a.axvline(k, c=f"C{n}", ls="--", lw=1)
+        for r in records:  # the re-acquisition's own error, before the iteration's training
+            f = r.get("flip", {})
+            if f.get("executed") and "true_rot_err_deg" in f:
+                ax[0].plot(r["iteration"], f["true_rot_err_deg"], "x", ms=9, mew=2, c=f"C{n}")
+                ax[1].plot(r["iteration"], 1000 * f["true_pos_err_m"], "x", ms=9, mew=2, c=f"C{n}")
+    ax[0].set_title("rotation error of the believed object pose")
+    ax[1].set_title("position error of the believed object pose")
+    ax[0].set_ylabel("error (degrees)")
+    ax[1].set_ylabel("error (mm)")
+    for a in ax:
+        a.set_xlabel("iteration")
+        a.set_ylim(bottom=0)
+        a.grid(alpha=0.3)
+    ax[0].legend(title="dashed: flip; x: re-acquired pose", fontsize=8)
+    fig.tight_layout()
+    if path is not None:
+        fig.savefig(path, dpi=110)
+    return fig
+
+
 def mean_curve(folders: list[str | Path], metric: str = "psnr") -> tuple[np.ndarray, np.ndarray, np.ndarray, int]:
     """(iterations, mean, sd, runs) of a PSNR ``metric`` ("psnr", "psnr_exposed" or
     "psnr_unexposed") over the finished runs among ``folders``, at the evaluation iterations they

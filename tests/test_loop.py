@@ -182,6 +182,22 @@ def test_the_underside_is_learned_after_a_flip(tmp_path, monkeypatch):
     before = records[0]["psnr"]["psnr_unexposed"]
     after = records[-1]["psnr"]["psnr_unexposed"]
     assert after > before + 1.0, (before, after)
+    # the views after the flip form pose group 1, all stored through the one re-acquired pose,
+    # and the model carries that group's trained correction
+    rows = [json.loads(line) for line in (tmp_path / "u" / "captures" / "captures.jsonl").read_text().splitlines()]
+    assert [r["group"] for r in rows] == [int(r["iteration"] >= 1) for r in rows]
+    stored = [np.asarray(r["T_world_cam"]) @ geo.invert(np.asarray(r["T_obj_cam"])) for r in rows if r["group"]]
+    assert len(stored) >= 2 and all(np.allclose(B, stored[0], atol=1e-4) for B in stored)
+    from actnerf_lite.ensemble import NerfEnsemble
+
+    C = NerfEnsemble.load(tmp_path / "u" / "model.pt").pose_corrections.numpy()
+    assert C.shape == (2, 4, 4) and not np.allclose(C[1], np.eye(4), atol=1e-5)
+
+
+def test_an_ablation_without_pose_refinement_has_its_own_folder(tmp_path):
+    cfg = tiny(flip=True, refine_pose=False)
+    assert default_run_dir(cfg, tmp_path).name == "rubiks_random_flip_s0_norefine"
+    assert default_run_dir(replace(cfg, flip=False), tmp_path).name == "rubiks_random_s0"
 
 
 def test_the_run_command_reports_a_line_per_iteration_and_json(tmp_path):

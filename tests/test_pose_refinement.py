@@ -1,0 +1,94 @@
+"""Joint refinement of a pose group's correction during training (the flip's re-acquired pose)."""
+from __future__ import annotations
+
+from dataclasses import replace
+
+import numpy as np
+import torch
+
+from actnerf_lite.cameras import rays_from_poses
+from actnerf_lite.dataset import ViewDataset
+from actnerf_lite.ensemble import FitConfig, NerfEnsemble
+from actnerf_lite.geometry import invert, look_at, pose_error, pose_from_vec
+from actnerf_lite.pose_refinement import GroupCorrections, corrected_object_pose
+from actnerf_lite.training import default_intrinsics, fit_object
+
+#: the rigid error of a re-acquired pose: 4 degrees and 4 mm, as the loop's recoveries reach
+ERROR = pose_from_vec([0.003, -0.002, 0.002, np.radians(2.5), np.radians(-2.5), np.radians(1.8)])
+
+
+def test_a_correction_moves_rays_to_the_corrected_camera_and_leaves_group_0_alone():
+    intr = default_intrinsics(8)
+    gc = GroupCorrections()
+    gc.ensure(2)
+    with torch.no_grad():
+        gc.xi[1] = torch.tensor([0.01, -0.02, 0.005, 0.05, -0.03, 0.02])
+    T = look_at([0.3, 0.1, 0.2])
+    o, d = (x.reshape(-1, 3) for x in rays_from_poses(T, intr))
+    for g in (0, 2):
+        oa, da = gc.apply(o, d, torch.full((len(o),), g, dtype=torch.long))
+        o2, d2 = (x.reshape(-1, 3) for x in rays_from_poses(gc.numpy()[g] @ T, intr))
+        assert torch.allclose(oa, o2.float(), atol=1e-6) and torch.allclose(da, d2.float(), atol=1e-6)
+    assert np.allclose(gc.numpy()[0], np.eye(4))
+
+
+def test_the_corrected_belief_is_the_truth_when_the_correction_is_exact():
+    T_true = pose_from_vec([0.5, 0.1, 0.8, 0.0, np.pi, 0.3])
+    belief = T_true @ ERROR  # views stored through it lie inv(ERROR) away from their true cameras
+    T_cam = look_at([0.7, 0.3, 1.1], T_true[:3, 3])
+    stored, true = invert(belief) @ T_cam, invert(T_true) @ T_cam
+    assert np.allclose(ERROR @ stored, true)
+    assert np.allclose(corrected_object_pose(belief, ERROR), T_true)
+
+
+def _split_dataset(run, error: np.ndarray | None) -> ViewDataset:
+    """Views above the object in group 0 at their true cameras, views below in group 1, stored
+    ``inv(error)`` away from their true cameras (so the exact correction is ``error``)."""
+    ds = ViewDataset()
+    for rgb, mask, T in zip(run.train.rgb, run.train.mask, run.train.poses):
+        below = T[2, 3] < 0
+        stored = invert(error) @ T if below and error is not None else T
+        ds.add(rgb, mask, stored, run.intr, group=int(below and error is not None))
+    return ds
+
+
+def test_training_recovers_a_groups_pose_error_and_sharpens_its_views():
+    run = fit_object("cheezit", view_set="sphere", n_views=20, image_size=32, members=2, steps=0,
+                     n_validation=8, resolution=32, progress=False)
+    config = FitConfig(batch_rays=2048, n_samples=48)
+    ds = _split_dataset(run, ERROR)
+    assert 4 <= int((ds.groups == 1).sum()) <= 16
+    refined = NerfEnsemble(run.obj.box_half_size, 2, 32, seed=0, config=config)
+    refined.fit(ds, steps=120, progress=False)  # the model first, then with the underside's views
+    refined.fit(ds, steps=300, progress=False)
+    C = refined.pose_corrections.numpy()[1]
+    rot0, pos0 = pose_error(np.eye(4), ERROR)
+    rot, pos = pose_error(C, ERROR)
+    assert rot < 0.5 * rot0 and pos < 0.5 * pos0, (rot, pos, rot0, pos0)
+
+    kept = NerfEnsemble(run.obj.box_half_size, 2, 32, seed=0, config=replace(config, pose_lr=0.0))
+    kept.fit(ds, steps=420, progress=False)
+    assert kept.pose_corrections.groups == 0
+    below = run.train.poses[:, 2, 3] < 0
+    truth = torch.as_tensor(run.train.rgb[below])
+
+    def mse(ens: NerfEnsemble) -> float:
+        return float(((ens.render(run.train.poses[below], run.intr).mean_rgb - truth) ** 2).mean())
+
+    assert mse(refined) < mse(kept), (mse(refined), mse(kept))
+
+
+def test_the_correction_is_saved_and_restored(tmp_path):
+    run = fit_object("spam", view_set="sphere", n_views=8, image_size=16, members=1, steps=0,
+                     n_validation=4, resolution=16, progress=False)
+    ds = _split_dataset(run, ERROR)
+    ens = NerfEnsemble(run.obj.box_half_size, 1, 16, seed=0, config=FitConfig(batch_rays=256, n_samples=16))
+    ens.fit(ds, steps=20, progress=False)
+    ens.save(tmp_path / "m.pt")
+    back = NerfEnsemble.load(tmp_path / "m.pt")
+    assert back.pose_corrections.groups == 1
+    assert np.allclose(back.pose_corrections.numpy(), ens.pose_corrections.numpy())
+    assert not np.allclose(ens.pose_corrections.numpy()[1], np.eye(4))  # it was trained
+    ens.fit(ds, steps=5, progress=False)  # continuing either gives the same state
+    back.fit(ds, steps=5, progress=False)
+    assert np.allclose(back.pose_corrections.numpy(), ens.pose_corrections.numpy())
