@@ -169,6 +169,8 @@ class ActiveLearningLoop:
             if out is None:
                 raise ValueError("resume needs the run folder (--out DIR)")
             saved = RunFolder(out).read_config()
+            # a run started before pose refinement existed continues as it started: without it
+            saved["loop"].setdefault("refine_pose", False)
             known = {f.name for f in fields(LoopConfig)}
             config = LoopConfig(**{k: v for k, v in saved["loop"].items() if k in known})
         self.cfg = check_config(config or LoopConfig())

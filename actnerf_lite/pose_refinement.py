@@ -42,7 +42,10 @@ class GroupCorrections:
         grown = torch.zeros(groups, 6, device=self.device)
         grown[: self.groups] = self.xi.detach()
         self.xi = grown.requires_grad_(True)
-        self.optimizer = torch.optim.Adam([self.xi], lr=1e-3)
+        self.optimizer = self._new_optimizer()
+
+    def _new_optimizer(self) -> torch.optim.Adam:
+        return torch.optim.Adam([self.xi], lr=1e-3)  # the lr is set at every step()
 
     def matrices(self) -> torch.Tensor:
         """``C_g`` for every group, identity first: (G + 1, 4, 4)."""
@@ -80,7 +83,7 @@ class GroupCorrections:
         self.xi = xi.clone().requires_grad_(True)
         self.optimizer = None
         if self.groups:
-            self.optimizer = torch.optim.Adam([self.xi], lr=1e-3)
+            self.optimizer = self._new_optimizer()
             if state.get("optimizer") is not None:
                 self.optimizer.load_state_dict(state["optimizer"])
 

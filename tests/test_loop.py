@@ -194,6 +194,19 @@ def test_the_underside_is_learned_after_a_flip(tmp_path, monkeypatch):
     assert C.shape == (2, 4, 4) and not np.allclose(C[1], np.eye(4), atol=1e-5)
 
 
+def test_a_run_started_before_pose_refinement_resumes_without_it(tmp_path):
+    ActiveLearningLoop(tiny(flip=True), tmp_path / "old").close()
+    path = tmp_path / "old" / "config.json"
+    saved = json.loads(path.read_text())
+    del saved["loop"]["refine_pose"]  # what a folder of an earlier version holds
+    path.write_text(json.dumps(saved))
+    loop = ActiveLearningLoop(out=tmp_path / "old", resume=True)
+    try:
+        assert loop.cfg.refine_pose is False
+    finally:
+        loop.close()
+
+
 def test_an_ablation_without_pose_refinement_has_its_own_folder(tmp_path):
     cfg = tiny(flip=True, refine_pose=False)
     assert default_run_dir(cfg, tmp_path).name == "rubiks_random_flip_s0_norefine"
