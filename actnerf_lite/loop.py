@@ -6,7 +6,9 @@ One loop serves every policy::
             arms (Move + Capture), segmented, added through the believed object pose; fit.
     each iteration:
         grasp check   best_grasp + choose_feasible on the current model -> the grasp a flip
-                      would execute and the object pose that flip intends (or no flip)
+                      would execute and the object pose that flip intends (or no flip; also
+                      none while the model holds fewer than min_views_before_flip views, too
+                      few to re-acquire the pose from after the flip)
         decide        policy.choose(learner, dataset, robot state) -> Move or Flip
         execute       Flip: flip that grasp, take recovery captures, re-acquire the object's
                       pose (iNeRF, from the intended pose), set the belief; then, as for a Move:
@@ -103,6 +105,9 @@ def check_config(cfg: LoopConfig) -> LoopConfig:
         value = getattr(cfg, name)
         if not isinstance(value, (int, np.integer)) or value < (0 if name in ("iterations",) else 1):
             raise ValueError(f"{name} must be a positive integer, got {value!r}")
+    if not isinstance(cfg.min_views_before_flip, (int, np.integer)) or cfg.min_views_before_flip < 0:
+        raise ValueError("min_views_before_flip must be an integer >= 0 (0: flip as soon as a grasp passes), "
+                         f"got {cfg.min_views_before_flip!r}")
     if cfg.eval_every < 0:
         raise ValueError(f"eval_every must be >= 0 (0: only at the start and the end), got {cfg.eval_every}")
     if cfg.budget is not None and not (np.isfinite(cfg.budget) and cfg.budget > 0):
@@ -110,11 +115,24 @@ def check_config(cfg: LoopConfig) -> LoopConfig:
     return cfg
 
 
+#: settings a run folder written before they existed was run with (what its resume continues with)
+LEGACY_DEFAULTS: dict[str, Any] = {"refine_pose": False, "min_views_before_flip": 0}
+
+
+def saved_config(folder: RunFolder) -> LoopConfig:
+    """The configuration a run folder was started with; settings added to the kit since then take
+    the value that folder ran with (:data:`LEGACY_DEFAULTS`)."""
+    saved = {**LEGACY_DEFAULTS, **folder.read_config()["loop"]}
+    known = {f.name for f in fields(LoopConfig)}
+    return LoopConfig(**{k: v for k, v in saved.items() if k in known})
+
+
 def default_run_dir(cfg: LoopConfig, root: str | Path = "runs") -> Path:
     """``runs/<object>_<policy>[_flip]_s<seed>``, with ``_<measure>`` after the policy for a
     measure other than RGB variance, ``_b<budget>`` at the end for a budgeted run, ``_oracle``
-    for one that is given the true pose after its flip and ``_norefine`` for one that keeps its
-    re-acquired pose without refining it."""
+    for one that is given the true pose after its flip, ``_norefine`` for one that keeps its
+    re-acquired pose without refining it and ``_minviews<N>`` for a flip gate other than the
+    default ``min_views_before_flip``."""
     name = Path(cfg.object).stem if Path(cfg.object).suffix else cfg.object
     policy = cfg.policy if cfg.measure == "rgb" else f"{cfg.policy}_{cfg.measure}"
     folder = run_name(name, policy, cfg.flip, cfg.seed)
@@ -124,6 +142,8 @@ def default_run_dir(cfg: LoopConfig, root: str | Path = "runs") -> Path:
         folder += "_oracle"
     if cfg.flip and not cfg.refine_pose and not cfg.oracle_pose:
         folder += "_norefine"
+    if cfg.flip and cfg.min_views_before_flip != LoopConfig().min_views_before_flip:
+        folder += f"_minviews{cfg.min_views_before_flip}"
     return Path(root) / folder
 
 
@@ -168,11 +188,7 @@ class ActiveLearningLoop:
         if resume:
             if out is None:
                 raise ValueError("resume needs the run folder (--out DIR)")
-            saved = RunFolder(out).read_config()
-            # a run started before pose refinement existed continues as it started: without it
-            saved["loop"].setdefault("refine_pose", False)
-            known = {f.name for f in fields(LoopConfig)}
-            config = LoopConfig(**{k: v for k, v in saved["loop"].items() if k in known})
+            config = saved_config(RunFolder(out))
         self.cfg = check_config(config or LoopConfig())
         self.folder = RunFolder(out if out is not None else default_run_dir(self.cfg))
         self.progress = progress
@@ -288,6 +304,9 @@ class ActiveLearningLoop:
         elif flips_left:
             with self._phase("grasp"):
                 grasp, flip_pose, rec["grasp"] = self._grasp_check()
+            if flip_pose is not None and len(self.dataset) < cfg.min_views_before_flip:
+                grasp, flip_pose = None, None  # graspable, but too few views to re-acquire the pose
+                rec["grasp"]["waiting_for_views"] = True
         with self._phase("decide"):
             state = RobotState.from_workcell(self.wc, flip_pose=flip_pose)
             action = self.policy.choose(self.learner, self.dataset, state, self.intr, self.rng)
@@ -779,6 +798,13 @@ def ensure_run(config: LoopConfig | None = None, out: str | Path | None = None, 
     call: a finished run is never done twice)."""
     cfg = check_config(config or LoopConfig())
     folder = RunFolder(out if out is not None else default_run_dir(cfg))
+    if folder.config_path.exists():
+        saved = asdict(saved_config(folder))
+        differ = [f"{k} {saved[k]!r} there, {v!r} asked" for k, v in asdict(cfg).items()
+                  if k != "threads" and saved[k] != v]
+        if differ:
+            raise ValueError(f"{folder.path} holds a run with other settings ({'; '.join(differ)}): move it "
+                             "away (nothing in it was changed) or give another --out")
     if folder.finished:
         return json.loads(folder.metrics_path.read_text())
     return run(cfg, folder.path, resume=folder.config_path.exists(), progress=progress, on_iteration=on_iteration)

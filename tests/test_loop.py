@@ -12,7 +12,7 @@ import pytest
 
 from actnerf_lite import geometry as geo
 from actnerf_lite.configs import LoopConfig
-from actnerf_lite.loop import ActiveLearningLoop, default_run_dir, run
+from actnerf_lite.loop import ActiveLearningLoop, default_run_dir, ensure_run, run
 from actnerf_lite.runfolder import RunFolder
 
 
@@ -194,17 +194,36 @@ def test_the_underside_is_learned_after_a_flip(tmp_path, monkeypatch):
     assert C.shape == (2, 4, 4) and not np.allclose(C[1], np.eye(4), atol=1e-5)
 
 
+def test_the_flip_waits_until_the_model_has_enough_views_to_reacquire_the_pose(tmp_path, monkeypatch):
+    monkeypatch.setattr(ActiveLearningLoop, "_grasp_check", _always_the_default_grasp)
+    # random flips at the first offer; 5 initial views and 2 per iteration reach 9 at iteration 3
+    run(tiny(flip=True, iterations=3, min_views_before_flip=9), tmp_path / "w")
+    records = RunFolder(tmp_path / "w").records()
+    assert [r["kind"] for r in records[1:]] == ["move", "move", "flip"]
+    assert [r["grasp"].get("waiting_for_views", False) for r in records[1:]] == [True, True, False]
+    assert records[2]["views"] == 9 and records[3]["flip"]["executed"]
+    assert default_run_dir(tiny(flip=True, min_views_before_flip=9), tmp_path).name == "rubiks_random_flip_s0_minviews9"
+
+
 def test_a_run_started_before_pose_refinement_resumes_without_it(tmp_path):
-    ActiveLearningLoop(tiny(flip=True), tmp_path / "old").close()
+    ActiveLearningLoop(tiny(flip=True, min_views_before_flip=9), tmp_path / "old").close()
     path = tmp_path / "old" / "config.json"
     saved = json.loads(path.read_text())
-    del saved["loop"]["refine_pose"]  # what a folder of an earlier version holds
+    del saved["loop"]["refine_pose"], saved["loop"]["min_views_before_flip"]  # an earlier version's folder
     path.write_text(json.dumps(saved))
     loop = ActiveLearningLoop(out=tmp_path / "old", resume=True)
     try:
-        assert loop.cfg.refine_pose is False
+        assert loop.cfg.refine_pose is False and loop.cfg.min_views_before_flip == 0
     finally:
         loop.close()
+
+
+def test_a_folder_that_holds_a_run_with_other_settings_is_refused_and_kept(tmp_path):
+    ActiveLearningLoop(tiny(), tmp_path / "r").close()
+    before = (tmp_path / "r" / "config.json").read_text()
+    with pytest.raises(ValueError, match="iterations 2 there, 3 asked.*move it away"):
+        ensure_run(tiny(iterations=3), tmp_path / "r")
+    assert (tmp_path / "r" / "config.json").read_text() == before
 
 
 def test_an_ablation_without_pose_refinement_has_its_own_folder(tmp_path):

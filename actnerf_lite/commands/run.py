@@ -39,6 +39,10 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--no-refine-pose", dest="refine_pose", action="store_false",
                    help="ablation: keep the re-acquired pose after the flip instead of refining it with the "
                         "model (as the paper does); the folder ends in _norefine")
+    p.add_argument("--min-views-before-flip", type=int, default=d.min_views_before_flip,
+                   help="the robot's own flip waits until the model holds this many views (default "
+                        f"{d.min_views_before_flip}; 0: flip as soon as a grasp passes, as the paper's protocol "
+                        "does); another value adds _minviews<N> to the folder")
     p.add_argument("--out", default=None, help="run folder (default runs/<object>_<policy>[_flip]_s<seed>)")
     p.add_argument("--resume", action="store_true", help="continue the run in --out from its latest checkpoint")
     p.add_argument("--json", action="store_true", help="print the final metrics as one JSON object on the last line")
@@ -53,7 +57,7 @@ def run(args: argparse.Namespace) -> dict:
     cfg = replace(_DEFAULTS, object=args.object, policy=args.policy, flip=args.flip, iterations=args.iterations,
                   seed=args.seed, budget=args.budget, masks=args.masks, measure=args.measure,
                   steps_per_iteration=args.steps_per_iteration, oracle_pose=args.oracle_pose,
-                  refine_pose=args.refine_pose)
+                  refine_pose=args.refine_pose, min_views_before_flip=args.min_views_before_flip)
     out = args.out or default_run_dir(cfg)
     terminal = sys.stderr.isatty() and not args.json
     bar = progress(cfg.iterations + 1, "run", enabled=terminal)
