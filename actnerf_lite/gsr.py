@@ -49,6 +49,7 @@ from actnerf_lite.objects import OBJECT_NAMES
 from actnerf_lite.paper_numbers import PAPER_GSR
 from actnerf_lite.progress import track
 from actnerf_lite.protocols import LOOSE, write_table
+from actnerf_lite.runfolder import RunFolder
 
 #: The failure classes of a placement, in the order they are reported.
 OUTCOMES: tuple[str, ...] = ("ok", "pose", "no grasp", "no plan", "slipped", "dropped", "capture", "other")
@@ -126,7 +127,7 @@ def placements(obj, config: GSRConfig, seed: int) -> list[Placement]:
 def load_run(folder: str | Path):
     """``(learner, object name, policy label)`` of a finished run folder: ``model.pt`` (an
     ``ActiveNeRF`` when the run's policy is "activenerf", else a ``NerfEnsemble``) and its
-    ``config.json``. The label is ``<policy>_flip`` or ``<policy>`` (e.g. "ours_flip")."""
+    ``config.json``. The label is :func:`run_label`'s, so each variant is its own row."""
     folder = Path(folder)
     cfg_path, model_path = folder / "config.json", folder / "model.pt"
     for p in (cfg_path, model_path):
@@ -144,7 +145,17 @@ def load_run(folder: str | Path):
         from actnerf_lite.ensemble import NerfEnsemble
 
         model = NerfEnsemble.load(model_path)
-    return model, name, f"{policy}_flip" if loop.get("flip") else policy
+    return model, name, run_label(folder)
+
+
+def run_label(folder: str | Path) -> str:
+    """The row label of a run folder in the GSR table: its default folder name without the object
+    and the seed ("ours_flip", "ours", "ours_entropy", "ours_flip_norefine", "ours_flip_b3")."""
+    from actnerf_lite.loop import default_run_dir, saved_config
+
+    cfg = saved_config(RunFolder(folder))
+    name = default_run_dir(cfg).name
+    return name[len(Path(cfg.object).stem) + 1:].replace(f"_s{cfg.seed}", "", 1)
 
 
 # ------------------------------------------------------------------------------------ one placement

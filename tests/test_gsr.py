@@ -6,11 +6,12 @@ from __future__ import annotations
 
 import csv
 import json
+from dataclasses import asdict
 
 import numpy as np
 import pytest
 
-from actnerf_lite.configs import GSRConfig
+from actnerf_lite.configs import GSRConfig, LoopConfig
 from actnerf_lite.experiments import TABLES
 from actnerf_lite.grasping import best_grasp, gravity_rotation
 from actnerf_lite.gsr import OUTCOMES, graspable_faces, gsr, placements
@@ -39,7 +40,8 @@ def run_folder(spam_run, tmp_path_factory):
     folder = tmp_path_factory.mktemp("runs") / "spam_ours_flip_s0"
     folder.mkdir()
     spam_run.ensemble.save(folder / "model.pt")
-    (folder / "config.json").write_text(json.dumps({"loop": {"object": "spam", "policy": "ours", "flip": True}}))
+    config = asdict(LoopConfig(object="spam", policy="ours", flip=True))
+    (folder / "config.json").write_text(json.dumps({"loop": config}))
     (folder / "metrics.json").write_text("{}")
     return folder
 
@@ -119,3 +121,17 @@ def test_gsr_runs_the_whole_chain_on_one_placement(run_folder, tmp_path):
     assert again["rows"] == out["rows"]  # seeded: the same placement, the same outcome
     with pytest.raises(FileNotFoundError, match="run folder"):
         fn(objects=("mug",), config=GSRConfig(runs_root=str(run_folder.parent)), out_dir=tmp_path)
+
+
+def test_each_run_variant_is_its_own_row(tmp_path):
+    from actnerf_lite.gsr import run_label
+
+    def label(**kw) -> str:
+        folder = tmp_path / str(len(list(tmp_path.iterdir())))
+        folder.mkdir()
+        (folder / "config.json").write_text(json.dumps({"loop": asdict(LoopConfig(object="mug", seed=2, **kw))}))
+        return run_label(folder)
+
+    assert label() == "ours_flip" and label(flip=False) == "ours" and label(policy="random") == "random_flip"
+    assert label(refine_pose=False) == "ours_flip_norefine" and label(measure="entropy", flip=False) == "ours_entropy"
+    assert label(budget=3.0) == "ours_flip_b3" and label(min_views_before_flip=4) == "ours_flip_minviews4"
