@@ -301,7 +301,7 @@ class LoopConfig:
     refine_pose: bool = True
     # the robot's own flip (ours, random, furthest, FisherRF) waits until the model holds this many
     # views: re-acquiring the pose after the flip compares the new captures with the model, and a
-    # model of the 5 initial views re-acquires a Spam can 3.8 deg off, more than refinement can
-    # undo (0.9 deg with 9 views); ActiveNeRF's external flip keeps its fixed iteration
+    # model of the 5 initial views re-acquired a Spam can 3.8 deg off, more than refinement could
+    # undo (with 9 views: 1.4 deg, refined to 0.9); ActiveNeRF's external flip keeps its iteration
     min_views_before_flip: int = field(default_factory=lambda: fast_or(9, 0))
     threads: int | None = None  # torch threads (None: torch's choice; sweeps use 1, see actnerf_lite.sweeps)

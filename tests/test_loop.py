@@ -205,7 +205,7 @@ def test_the_flip_waits_until_the_model_has_enough_views_to_reacquire_the_pose(t
     assert default_run_dir(tiny(flip=True, min_views_before_flip=9), tmp_path).name == "rubiks_random_flip_s0_minviews9"
 
 
-def test_a_run_started_before_pose_refinement_resumes_without_it(tmp_path):
+def test_a_run_of_an_earlier_version_resumes_without_the_settings_added_since(tmp_path):
     ActiveLearningLoop(tiny(flip=True, min_views_before_flip=9), tmp_path / "old").close()
     path = tmp_path / "old" / "config.json"
     saved = json.loads(path.read_text())
