@@ -113,6 +113,9 @@ class GraspConfig:
     n_heights: int = 9  # candidate heights within +-0.2 x the object's height
     patch_rays: int = 7  # rays per side of a finger patch
     max_checks: int = 8  # feasibility checks (flip plans) before giving up
+    # How deep the pad centre sits inside the near face (m); every candidate is tried at each depth and the score
+    # picks. The flip's 2.5 cm is the workcell's default grasp (sim.flip.PAD_DEPTH_M).
+    pad_depths_m: tuple[float, ...] = (0.025,)
     # torch threads while rendering (None: torch's own choice). One thread no longer pays since
     # passive OpenMP waiting (one run each, alternating, medians): 0.71 s vs 0.72 s per grasp check
     # with 2 threads at load 2.9, 5.5 s vs 6.2 s at load 7.
@@ -213,6 +216,8 @@ class GSRConfig:
     recovery: RecoveryConfig = field(default_factory=RecoveryConfig.loop)
     # 40 feasibility checks, not 8: the best-scored candidates share an approach side, and a box lying on its side
     # is often reachable from its other end only (Cheez-It, side_-y: 8 checks found no plan, 40 one)
+    # The flip's pads, 2.5 cm inside the near face. Deeper pads (4 cm) hold the mug on its side better but let G_s
+    # pick slanted closings on the box that slip; offered both depths, G_s picks 2.5 cm (benchmarks/gsr_pad_depth.py).
     grasp: GraspConfig = field(default_factory=lambda: GraspConfig(max_checks=40))
     runs_root: str = "runs"  # ``reproduce gsr``: the run folders under it
 

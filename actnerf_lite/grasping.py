@@ -17,7 +17,9 @@ Settings: :class:`actnerf_lite.configs.GraspConfig`.
    turned towards the camera that saw the point (for display; the grasp uses the patches).
 2. **Candidates** (lateral): for each closing direction (``n_angles`` over 180 deg), approach
    side and height, the near face along the approach axis comes from the cloud and the pads sit
-   2.5 cm inside it (like the workcell's default grasp).
+   each of ``GraspConfig.pad_depths_m`` inside it: 2.5 cm by default, like the workcell's
+   default grasp (``benchmarks/gsr_pad_depth.py`` measures deeper pads on the grasp success
+   rate).
 3. **Measures**: per finger, a +-2 cm patch of parallel rays along the closing line is rendered
    by every member: the contacts (mean surface position of each patch, so the jaws are antipodal
    along the line) give the width; ``theta`` = mean angle between the closing line and the normal
@@ -63,6 +65,9 @@ PATCH_HALF_M = 0.02
 #: The Panda opens 8 cm (``MAX_OPENING_M``); keep 5 mm of it free.
 MAX_WIDTH_M = MAX_OPENING_M - 0.005
 MIN_WIDTH_M = 0.01  # narrower contacts mean the patches did not find two faces
+#: The Panda hand's palm is this far behind the pad centre (the workcell's grasp site): deeper
+#: pads would put it into the near face.
+PALM_BEHIND_PADS_M = 0.047
 #: The point cloud seen from cameras at z = 0 serves a reference height this close to 0.
 SAME_HEIGHT_M = 0.005
 _U_D_FLOOR_M = 1e-4  # keeps G_s finite for a perfectly agreeing ensemble
@@ -207,11 +212,12 @@ def model_point_cloud(ensemble, z: float, intr: Intrinsics, n_views: int, min_op
 
 
 def generate_candidates(cloud: PointCloud, z_ref: float, height: float, n_angles: int, n_heights: int,
-                        depth: float = PAD_DEPTH_M, slab_m: float = 0.01) -> list[GraspCandidate]:
-    """Lateral candidates: closing directions (``n_angles`` over 180 deg) x approach sides x heights.
+                        depths: tuple[float, ...] = (PAD_DEPTH_M,), slab_m: float = 0.01) -> list[GraspCandidate]:
+    """Lateral candidates: closing directions (``n_angles`` over 180 deg) x approach sides x
+    heights x pad depths.
 
     For each, the near face along the approach axis is the cloud's extreme point in a horizontal
-    slab at that height, and the pads sit ``depth`` inside it. Heights span +-0.2 x height around
+    slab at that height, and the pads sit each of ``depths`` inside it. Heights span +-0.2 x height around
     ``z_ref`` (so that the height rule has something to prune). Contacts, width, theta and the
     patch measures come from :func:`measure_patches`.
     """
@@ -225,9 +231,11 @@ def generate_candidates(cloud: PointCloud, z_ref: float, height: float, n_angles
                 slab = np.abs(pts[:, 2] - z) < slab_m
                 if slab.sum() < 4:
                     continue
-                base = a_out * (float(np.max(pts[slab] @ a_out)) - depth) + np.array([0.0, 0.0, z])
-                out.append(GraspCandidate(base, c, -a_out, float("nan"), np.stack([base, base]),
-                                          height_offset=float(z - z_ref)))
+                near = float(np.max(pts[slab] @ a_out))
+                for depth in depths:
+                    base = a_out * (near - depth) + np.array([0.0, 0.0, z])
+                    out.append(GraspCandidate(base, c, -a_out, float("nan"), np.stack([base, base]),
+                                              height_offset=float(z - z_ref)))
     return out
 
 
@@ -411,7 +419,11 @@ def best_grasp(ensemble, config: GraspConfig | None = None, obj_height: float | 
         z_ref = reference_height(mid, height)
         if cloud is None or abs(z_ref) > SAME_HEIGHT_M:  # cameras at mid-height see the sides best
             cloud = model_point_cloud(ensemble, z_ref, intr, cfg.n_views)
-        cands = generate_candidates(cloud, z_ref, height, cfg.n_angles, cfg.n_heights)
+        depths = tuple(float(d) for d in cfg.pad_depths_m)
+        if not depths or not all(np.isfinite(d) and 0.0 < d <= PALM_BEHIND_PADS_M for d in depths):
+            raise ValueError(f"GraspConfig.pad_depths_m must be depths in (0, {PALM_BEHIND_PADS_M}] m (the palm is "
+                             f"that far behind the pad centre), got {cfg.pad_depths_m}")
+        cands = generate_candidates(cloud, z_ref, height, cfg.n_angles, cfg.n_heights, depths)
         # the height rule needs no render: measure only the candidates it keeps
         measure_patches(ensemble, [c for c in cands if _height_ok(c, height)], n_side=cfg.patch_rays)
     kept, pruned = prune(cands, height)

@@ -12,8 +12,10 @@ from actnerf_lite.configs import GraspConfig
 from actnerf_lite.grasping import (
     MIN_OPACITY,
     GraspCandidate,
+    PointCloud,
     best_grasp,
     choose_feasible,
+    generate_candidates,
     grasp_score,
     measure_patches,
     prune,
@@ -88,6 +90,33 @@ def test_score_falls_when_depth_variance_rises(run, result):
     measure_patches(shaken, [noisy])
     assert noisy.u_d > calm.u_d
     assert noisy.score < calm.score
+
+
+def _box_cloud(length: float, width: float, n: int = 2000) -> PointCloud:
+    """Points on the faces of a box ``length`` (x) x ``width`` (y) x 6 cm (z), centred at 0."""
+    g = np.random.default_rng(0)
+    p = g.uniform(-0.5, 0.5, (n, 3)) * [length, width, 0.06]
+    face = g.integers(0, 2, n)  # on an x face or a y face
+    p[face == 0, 0] = np.sign(p[face == 0, 0]) * length / 2
+    p[face == 1, 1] = np.sign(p[face == 1, 1]) * width / 2
+    z = np.zeros(n)
+    return PointCloud(p, np.zeros_like(p), z, z + 1.0, np.eye(4)[None])
+
+
+def test_candidates_come_at_each_pad_depth():
+    length = 0.16
+    cloud = _box_cloud(length, 0.04)
+    for depths in ((0.025,), (0.025, 0.04)):
+        cands = generate_candidates(cloud, 0.0, 0.06, n_angles=2, n_heights=3, depths=depths)
+        along_x = [c for c in cands if abs(c.closing_axis[1]) > 0.99]  # closing along y: the hand comes along x
+        assert len(along_x) == 6 * len(depths)  # both sides, three heights, each depth
+        inside = sorted(round(length / 2 - c.center @ -c.approach, 4) for c in along_x)  # below the near face
+        assert inside == sorted(depths * 6)
+
+
+def test_pad_depth_beyond_the_palm_is_refused(run):
+    with pytest.raises(ValueError, match="pad_depths_m"):
+        best_grasp(run.ensemble, GraspConfig(pad_depths_m=(0.025, 0.06)), obj_height=0.05)
 
 
 def test_height_estimated_from_the_model(run):

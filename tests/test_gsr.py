@@ -7,6 +7,7 @@ from __future__ import annotations
 import csv
 import json
 from dataclasses import asdict
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -18,6 +19,8 @@ from actnerf_lite.gsr import OUTCOMES, graspable_faces, gsr, placements
 from actnerf_lite.objects import load_object
 from actnerf_lite.sim.flip import MIN_GRASP_HEIGHT_M
 from actnerf_lite.sim.workcell import resting_pose
+
+REPO = Path(__file__).resolve().parents[1]
 
 
 @pytest.fixture(scope="module")
@@ -135,3 +138,24 @@ def test_each_run_variant_is_its_own_row(tmp_path):
     assert label() == "ours_flip" and label(flip=False) == "ours" and label(policy="random") == "random_flip"
     assert label(refine_pose=False) == "ours_flip_norefine" and label(measure="entropy", flip=False) == "ours_entropy"
     assert label(budget=3.0) == "ours_flip_b3" and label(min_views_before_flip=4) == "ours_flip_minviews4"
+
+
+def test_pad_depth_benchmark_grasps_at_the_asked_depths(run_folder, tmp_path, monkeypatch):
+    import importlib.util
+
+    from actnerf_lite import grasping
+
+    spec = importlib.util.spec_from_file_location("gsr_pad_depth", REPO / "benchmarks" / "gsr_pad_depth.py")
+    bench = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(bench)
+    asked, generate = [], grasping.generate_candidates
+
+    def recording(*args, **kw):
+        asked.append(args[5] if len(args) > 5 else kw["depths"])
+        return generate(*args, **kw)
+
+    monkeypatch.setattr(grasping, "generate_candidates", recording)
+    out = bench.main(["--runs-root", str(run_folder.parent), "--pad-depths", "0.025", "0.04", "--placements", "1",
+                      "--out", str(tmp_path)])
+    assert asked and all(tuple(d) == (0.025, 0.04) for d in asked)
+    assert set(out["per_policy"]) == {"spam/ours_flip"} and (tmp_path / "gsr.md").is_file()
