@@ -408,6 +408,10 @@ def best_grasp(ensemble, config: GraspConfig | None = None, obj_height: float | 
     for name in ("image_size", "n_views", "n_angles", "n_heights", "patch_rays"):
         if getattr(cfg, name) < 1:
             raise ValueError(f"GraspConfig.{name} must be >= 1, got {getattr(cfg, name)}")
+    depths = tuple(float(d) for d in cfg.pad_depths_m)
+    if not depths or not all(np.isfinite(d) and 0.0 < d <= PALM_BEHIND_PADS_M for d in depths):
+        raise ValueError(f"GraspConfig.pad_depths_m must be depths in (0, {PALM_BEHIND_PADS_M}] m (the palm is "
+                         f"that far behind the pad centre), got {cfg.pad_depths_m}")
     intr = Intrinsics(cfg.image_size, cfg.image_size, 45.0)
     with torch_threads(cfg.threads):
         cloud = None
@@ -419,10 +423,6 @@ def best_grasp(ensemble, config: GraspConfig | None = None, obj_height: float | 
         z_ref = reference_height(mid, height)
         if cloud is None or abs(z_ref) > SAME_HEIGHT_M:  # cameras at mid-height see the sides best
             cloud = model_point_cloud(ensemble, z_ref, intr, cfg.n_views)
-        depths = tuple(float(d) for d in cfg.pad_depths_m)
-        if not depths or not all(np.isfinite(d) and 0.0 < d <= PALM_BEHIND_PADS_M for d in depths):
-            raise ValueError(f"GraspConfig.pad_depths_m must be depths in (0, {PALM_BEHIND_PADS_M}] m (the palm is "
-                             f"that far behind the pad centre), got {cfg.pad_depths_m}")
         cands = generate_candidates(cloud, z_ref, height, cfg.n_angles, cfg.n_heights, depths)
         # the height rule needs no render: measure only the candidates it keeps
         measure_patches(ensemble, [c for c in cands if _height_ok(c, height)], n_side=cfg.patch_rays)
