@@ -211,6 +211,16 @@ def model_point_cloud(ensemble, z: float, intr: Intrinsics, n_views: int, min_op
     return PointCloud(pts.astype(float), normals, var, opac[keep], poses)
 
 
+def check_pad_depths(depths) -> tuple[float, ...]:
+    """``depths`` (``GraspConfig.pad_depths_m``) as a tuple of floats; ValueError unless each is in
+    (0, ``PALM_BEHIND_PADS_M``] m: deeper pads would put the palm into the near face."""
+    out = tuple(float(d) for d in depths)
+    if not out or not all(np.isfinite(d) and 0.0 < d <= PALM_BEHIND_PADS_M for d in out):
+        raise ValueError(f"GraspConfig.pad_depths_m must be depths in (0, {PALM_BEHIND_PADS_M}] m (the palm is "
+                         f"that far behind the pad centre), got {tuple(depths)}")
+    return out
+
+
 def generate_candidates(cloud: PointCloud, z_ref: float, height: float, n_angles: int, n_heights: int,
                         depths: tuple[float, ...] = (PAD_DEPTH_M,), slab_m: float = 0.01) -> list[GraspCandidate]:
     """Lateral candidates: closing directions (``n_angles`` over 180 deg) x approach sides x
@@ -408,10 +418,7 @@ def best_grasp(ensemble, config: GraspConfig | None = None, obj_height: float | 
     for name in ("image_size", "n_views", "n_angles", "n_heights", "patch_rays"):
         if getattr(cfg, name) < 1:
             raise ValueError(f"GraspConfig.{name} must be >= 1, got {getattr(cfg, name)}")
-    depths = tuple(float(d) for d in cfg.pad_depths_m)
-    if not depths or not all(np.isfinite(d) and 0.0 < d <= PALM_BEHIND_PADS_M for d in depths):
-        raise ValueError(f"GraspConfig.pad_depths_m must be depths in (0, {PALM_BEHIND_PADS_M}] m (the palm is "
-                         f"that far behind the pad centre), got {cfg.pad_depths_m}")
+    depths = check_pad_depths(cfg.pad_depths_m)
     intr = Intrinsics(cfg.image_size, cfg.image_size, 45.0)
     with torch_threads(cfg.threads):
         cloud = None

@@ -16,6 +16,7 @@ import argparse
 from dataclasses import replace
 
 from actnerf_lite.configs import GSRConfig
+from actnerf_lite.grasping import check_pad_depths
 from actnerf_lite.gsr import gsr_table
 from actnerf_lite.objects import OBJECT_NAMES
 
@@ -29,8 +30,9 @@ def main(argv: list[str] | None = None) -> dict:
     ap.add_argument("--placements", type=int, default=None, help="placements per run folder (default GSRConfig's)")
     ap.add_argument("--out", default="gsr_pad_depth", help="output folder (gsr.md, gsr.csv, gsr_placements.*)")
     args = ap.parse_args(argv)
+    depths = check_pad_depths(args.pad_depths)  # before any placement is tried
     base = GSRConfig(runs_root=args.runs_root)
-    cfg = replace(base, grasp=replace(base.grasp, pad_depths_m=tuple(args.pad_depths)),
+    cfg = replace(base, grasp=replace(base.grasp, pad_depths_m=depths),
                   n_placements=args.placements if args.placements is not None else base.n_placements)
     out = gsr_table(tuple(args.objects) if args.objects else None, cfg, args.out)
     for key, pct in out["per_policy"].items():

@@ -159,3 +159,7 @@ def test_pad_depth_benchmark_grasps_at_the_asked_depths(run_folder, tmp_path, mo
                       "--out", str(tmp_path)])
     assert asked and all(tuple(d) == (0.025, 0.04) for d in asked)
     assert set(out["per_policy"]) == {"spam/ours_flip"} and (tmp_path / "gsr.md").is_file()
+    asked.clear()
+    with pytest.raises(ValueError, match="palm"):  # beyond the palm: refused before any placement
+        bench.main(["--runs-root", str(run_folder.parent), "--pad-depths", "0.06", "--out", str(tmp_path / "x")])
+    assert asked == [] and not (tmp_path / "x").exists()
