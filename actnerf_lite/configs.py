@@ -164,7 +164,13 @@ class RecoveryConfig:
 @dataclass
 class Table3Config:
     """Table III (pose re-acquisition success, :func:`actnerf_lite.experiments.table3`): seeded
-    post-flip cases per object, recovered with every optimiser, single- and multi-image."""
+    post-flip cases per object, recovered with every optimiser, single- and multi-image.
+
+    Every case is one file of its object's folder (``<out>/table3_runs``), so a stopped run
+    resumes where it was, and more cases extend the same table. ``use_ray``: the fits and the cases
+    go to Ray (``address`` of a running cluster, None: a local one), else one after another in this
+    process; ``run_missing=False`` tabulates the finished cases only (a partial table, n per object).
+    """
 
     n_cases: int = field(default_factory=lambda: fast_or(30, 3))  # post-flip cases per object
     # "flips": from real workcell flips, captures taken by the arms and segmented; "synthetic": seeded
@@ -174,6 +180,9 @@ class Table3Config:
     fit_steps: int = field(default_factory=lambda: FitConfig().steps)  # training steps of each object's model
     recovery: RecoveryConfig = field(default_factory=lambda: RecoveryConfig(
         optimisers=("nelder-mead", "cobyla", "powell", "adam")))  # every row of the table
+    use_ray: bool = False
+    address: str | None = None
+    run_missing: bool = True  # False: tabulate the finished cases only, run nothing
 
 
 @dataclass

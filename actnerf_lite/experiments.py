@@ -9,12 +9,17 @@ Table III (pose re-acquisition, :func:`table3`): per object, a well-fitted ensem
 views over the whole sphere, :func:`actnerf_lite.training.fit_object`), then ``n_cases`` seeded
 post-flip cases and a recovery from the nominal pose with every optimiser, single- and multi-image
 (:class:`actnerf_lite.configs.Table3Config`). The cases come from real flips in the workcell
-(:func:`real_flip_cases`: random placements, the flip of the default grasp, the intended pose as
+(:func:`real_flip_case`: random placements, the flip of the default grasp, the intended pose as
 the nominal one, 4 recovery captures taken by the arms and segmented; a mug flip lands about 2 cm /
 10 deg off) or, with ``case_source="synthetic"``, from seeded errors (:func:`post_flip_cases`: yaw
 within +-15 deg, 2 mm to 1 cm, ground-truth renders from 4 known cameras). The
 "Combined" row is the recovery's result: the lowest loss over every run, polished by Adam. Success:
 tight < 2 deg and < 0.5 cm, loose < 5 deg and < 1 cm.
+
+Every case has its own seed (``[seed + 1000 x object index, case]``) and is one file of its object's
+folder (``<out>/table3_runs/<object>_s<seed>/case_NNN.json``, beside the object's ``model.pt``), so
+the cases can be made in any order, on Ray workers or one after another here, a stopped run resumes
+with the missing ones, and the table is built from the files.
 
 Measured from real flips (``Table3Config(n_cases=6)``: 6 cases per object, 30 in all, 31 flips;
 2 CPU cores at load 5-8, 2341 s): Combined multi-image tight 100 %, loose 100 % (single-image
@@ -23,8 +28,11 @@ flips land 10.5-10.8 deg and 2-4 cm off the intended pose, the others within 2.2
 """
 from __future__ import annotations
 
+import json
+import os
+import sys
 import time
-from dataclasses import dataclass, replace
+from dataclasses import asdict, dataclass, replace
 from pathlib import Path
 from typing import Callable
 
@@ -34,7 +42,7 @@ from scipy.spatial.transform import Rotation
 from actnerf_lite import geometry as geo
 from actnerf_lite import tables
 from actnerf_lite.cameras import Intrinsics
-from actnerf_lite.config import fast_or
+from actnerf_lite.config import fast_or, torch_threads
 from actnerf_lite.configs import GSRConfig, SweepConfig, Table3Config
 from actnerf_lite.geometry import recovery_cameras
 from actnerf_lite.gsr import gsr_table
@@ -42,6 +50,7 @@ from actnerf_lite.objects import OBJECT_NAMES
 from actnerf_lite.pose_recovery import reacquire
 from actnerf_lite.progress import track
 from actnerf_lite.protocols import LOOSE, TIGHT, write_table
+from actnerf_lite.runfolder import write_json
 
 #: Paper's Table III, (tight %, loose %) per (row, multi-image).
 PAPER_TABLE3: dict[tuple[str, bool], tuple[float, float]] = {
@@ -93,38 +102,39 @@ def post_flip_cases(obj, n: int, seed: int, max_yaw_deg: float = 15.0,
     return cases
 
 
-def real_flip_cases(name: str, n: int, seed: int, image_size: int = 64, max_yaw_deg: float = 45.0,
-                    max_offset_m: float = 0.02, n_cameras: int = 4) -> tuple[list[PoseCase], Intrinsics, int]:
-    """``n`` post-flip cases from real flips in the workcell: the object put down upright (a yaw
-    within +-``max_yaw_deg`` of the workcell's placement, an offset within ``max_offset_m``),
+def real_flip_case(name: str, seed: int, index: int, image_size: int = 64, max_yaw_deg: float = 45.0,
+                   max_offset_m: float = 0.02, n_cameras: int = 4, draws: int = 3) -> tuple[PoseCase | None, int]:
+    """Post-flip case ``index`` from a real flip in the workcell: the object put down upright (a
+    yaw within +-``max_yaw_deg`` of the workcell's placement, an offset within ``max_offset_m``),
     flipped with the default grasp (:meth:`~actnerf_lite.sim.workcell.Workcell.flip`); the nominal
     pose is the flip's intended one, the true pose the simulator's, and the recovery captures are
     taken by the arms from ``n_cameras`` cameras around the nominal pose and segmented
-    (:func:`actnerf_lite.segmentation.segment`), as the loop does. A flip that does not turn the
-    object over (or leaves no capture) is redrawn, at most ``3 n`` draws in all. Returns the cases,
-    the captures' camera and the number of flips executed."""
+    (:func:`actnerf_lite.segmentation.segment`), as the loop does.
+
+    Each case has its own random generator and workcell (seeded by ``[seed, index]``), so any case
+    can be made alone: a resumed Table III makes only the missing ones. A flip that does not turn
+    the object over (or leaves no capture) is redrawn, at most ``draws`` times; after that the case
+    is None. Returns the case and the number of flips executed."""
     from actnerf_lite.segmentation import segment
     from actnerf_lite.sim.truth import Truth
     from actnerf_lite.sim.workcell import Workcell
 
-    rng = np.random.default_rng(seed)
-    wc = Workcell(name, seed=seed, image_size=image_size)
+    seq = np.random.SeedSequence([seed, index])
+    rng = np.random.default_rng(seq)
+    wc = Workcell(name, seed=int(seq.generate_state(1)[0]), image_size=image_size)
     truth, table_z = Truth(wc), wc.layout.table_top_z
-    cases, flips = [], 0
     try:
-        while len(cases) < n and flips < 3 * n:
+        for flips in range(1, draws + 1):
             r, a = max_offset_m * np.sqrt(rng.uniform()), rng.uniform(0, 2 * np.pi)
             wc.reset(yaw_deg=float(rng.uniform(-max_yaw_deg, max_yaw_deg)),
                      offset_xy=(float(r * np.cos(a)), float(r * np.sin(a))))
             res = wc.flip()
-            flips += 1
             if res.seconds_sim == 0.0 or truth.object_up_axis()[2] > -0.9:
                 continue  # not executed, or not turned over: no re-acquisition case
             T_nom = res.T_world_obj_intended
             wc.set_believed_object_pose(T_nom)  # the moves plan around the intended pose
-            cams = recovery_cameras(T_nom[:3, 3], wc.obj.view_radius, n_cameras)
             caps = []
-            for T in cams:
+            for T in recovery_cameras(T_nom[:3, 3], wc.obj.view_radius, n_cameras):
                 if not wc.move(T).ok:
                     continue
                 cap = wc.capture()
@@ -133,10 +143,17 @@ def real_flip_cases(name: str, n: int, seed: int, image_size: int = 64, max_yaw_
                 if mask.sum() >= 4:
                     caps.append((cap.rgb, mask, cap.T_world_cam))
             if caps:
-                cases.append(PoseCase(T_nom.copy(), truth.object_pose(), np.stack([c[2] for c in caps]), caps))
+                return PoseCase(T_nom.copy(), truth.object_pose(), np.stack([c[2] for c in caps]), caps), flips
+        return None, draws
     finally:
         wc.close()
-    return cases, wc.intr, flips
+
+
+def workcell_intrinsics(image_size: int) -> Intrinsics:
+    """The camera of the arms' captures at ``image_size`` pixels (what :func:`real_flip_case` returns)."""
+    from actnerf_lite.sim.scene import CAMERA_FOVY_DEG
+
+    return Intrinsics(image_size, image_size, CAMERA_FOVY_DEG)
 
 
 def render_captures(renderer, T_world_obj: np.ndarray, T_world_cams: np.ndarray) -> list[tuple]:
@@ -159,17 +176,23 @@ def _row_result(rec, row: str) -> tuple[np.ndarray, float]:
     return min(runs, key=lambda r: r.loss).T_world_obj, sum(r.seconds for r in runs)
 
 
+#: Table III's folders under the output folder: one per (object, seed), with the object's model
+#: and a file per case.
+TABLE3_RUNS = "table3_runs"
+
+
 def table3(objects: tuple[str, ...] | None = None, config: Table3Config | None = None, out_dir: str | Path = ".",
            progress: bool = True) -> dict:
-    """Reproduce Table III; writes ``table3.md`` and ``table3.csv`` to ``out_dir``.
+    """Reproduce Table III; writes ``table3.md``, ``table3.csv`` and ``table3_cases.csv`` to ``out_dir``.
 
-    ``objects``: default all five (fast mode: cheezit); ``config``: cases per object, seed and the
+    ``objects``: default all five (fast mode: cheezit); ``config``: cases per object, seed, the
     recovery protocol and the training steps of each object's model (:class:`Table3Config`), fitted
     on ground-truth views over the whole sphere; captures are 64 px from 4 cameras.
-    """
-    from actnerf_lite.training import fit_object
-    from actnerf_lite.views import GroundTruthRenderer
 
+    Each object's model and each case are files under ``out_dir/table3_runs/<object>_s<seed>``,
+    written as they finish: a stopped run resumes with the missing cases, ``run_missing=False``
+    tabulates what is there, and ``use_ray`` sends the fits and cases to Ray (one per worker).
+    """
     cfg = config if config is not None else Table3Config()
     objects = tuple(objects) if objects else fast_or(OBJECT_NAMES, ("cheezit",))
     for name in objects:
@@ -183,70 +206,186 @@ def table3(objects: tuple[str, ...] | None = None, config: Table3Config | None =
     if not rows_needed <= set(cfg.recovery.optimisers):
         raise ValueError(f"Table III needs every optimiser: the recovery config runs {cfg.recovery.optimisers}, "
                          f"add {sorted(rows_needed - set(cfg.recovery.optimisers))}")
-    seed = cfg.seed
     t_start = time.perf_counter()
+    folders = {name: _table3_folder(out_dir, name, cfg) for name in objects}
+    if cfg.run_missing:
+        _run_table3(folders, cfg, progress)
+    return _tabulate_table3(folders, cfg, Path(out_dir), time.perf_counter() - t_start)
+
+
+def _table3_folder(out_dir: str | Path, name: str, cfg: Table3Config) -> Path:
+    """The object's folder, made with the configuration of its model and cases; an existing folder
+    made with another one is refused (its cases would not be this table's)."""
+    folder = Path(out_dir) / TABLE3_RUNS / f"{name}_s{cfg.seed}"
+    made = {k: v for k, v in asdict(cfg).items() if k not in ("n_cases", "use_ray", "address", "run_missing")}
+    made["object"] = name
+    path = folder / "config.json"
+    if path.exists():
+        old = json.loads(path.read_text())
+        if old != json.loads(json.dumps(made)):
+            diff = sorted(k for k in set(old) | set(made) if old.get(k) != json.loads(json.dumps(made)).get(k))
+            raise ValueError(f"{folder} was made with another Table III configuration (differs in {', '.join(diff)}):"
+                             f" use another --out, or delete that folder to start it again")
+    elif cfg.run_missing:
+        folder.mkdir(parents=True, exist_ok=True)
+        write_json(path, made)
+    return folder
+
+
+def _case_path(folder: Path, index: int) -> Path:
+    return folder / f"case_{index:03d}.json"
+
+
+def _run_table3(folders: dict[str, Path], cfg: Table3Config, progress: bool) -> None:
+    """Fit the models that are missing, then make and recover the missing cases: one after another
+    here, or on Ray. Raises at the end if any failed; what finished stays in the folders."""
+    from actnerf_lite.sweeps import ray_map
+
+    say = lambda msg: print(msg, file=sys.stderr, flush=True)  # noqa: E731
+
+    def run_all(fn: Callable, tasks: list[tuple], names: list[str]) -> dict[int, BaseException]:
+        if cfg.use_ray and tasks:
+            return ray_map(fn, tasks, names, cfg.address, say)
+        errors = {}
+        for k, task in enumerate(track(tasks, desc="table3", enabled=progress)):
+            try:
+                fn(*task)
+                say(f"[{k + 1}/{len(tasks)}] {names[k]} finished")
+            except Exception as exc:  # noqa: BLE001  (one failure is reported, the others go on)
+                errors[k] = exc
+                say(f"[{k + 1}/{len(tasks)}] {names[k]} failed: {type(exc).__name__}: {exc}")
+        return errors
+
+    fits = [(name, cfg, str(folder)) for name, folder in folders.items() if not (folder / MODEL_FILE).exists()]
+    cases = [(name, i, cfg, str(folder)) for name, folder in folders.items() for i in range(cfg.n_cases)
+             if not _case_path(folder, i).exists()]
+    n_all = len(folders) * cfg.n_cases
+    say(f"table3: {n_all} cases under {next(iter(folders.values())).parent}, {n_all - len(cases)} done, "
+        f"{len(cases)} to make" + (f", {len(fits)} models to fit" if fits else "")
+        + (" on Ray" if cfg.use_ray and cases else ""))
+    errors = run_all(_fit_table3_model, fits, [f"fit {t[0]}" for t in fits])
+    failed = {f"fit {fits[k][0]}": exc for k, exc in errors.items()}
+    cases = [t for t in cases if f"fit {t[0]}" not in failed]  # no model, no case
+    errors = run_all(_table3_case, cases, [f"{t[0]} case {t[1]}" for t in cases])
+    failed.update({f"{cases[k][0]} case {cases[k][1]}": exc for k, exc in errors.items()})
+    if failed:
+        raise RuntimeError("table3: " + "; ".join(f"{k}: {type(e).__name__}: {e}" for k, e in failed.items())
+                           + " (the finished ones are kept: run again to retry the others)")
+
+
+#: The fitted model of a Table III folder, and its training steps and seconds.
+MODEL_FILE, FIT_FILE = "model.pt", "fit.json"
+
+
+def _fit_table3_model(name: str, cfg: Table3Config, folder: str) -> None:
+    """Fit the object's model (one torch thread, so a Ray worker gives the same one) and save it."""
+    from actnerf_lite.training import fit_object
+
+    k = OBJECT_NAMES.index(name)  # seeds follow the object, so one object alone gives its full-table rows
+    t0 = time.perf_counter()
+    with torch_threads(1):
+        run = fit_object(name, view_set="sphere", n_views=fast_or(24, 16), image_size=fast_or(64, 32),
+                         members=fast_or(5, 3), steps=cfg.fit_steps, seed=cfg.seed + k, n_validation=1,
+                         progress=False)
+    run.renderer.close()
+    tmp = Path(folder) / (MODEL_FILE + ".tmp")
+    run.ensemble.save(tmp)
+    write_json(Path(folder) / FIT_FILE, {"steps": run.report.steps, "seconds": time.perf_counter() - t0})
+    os.replace(tmp, Path(folder) / MODEL_FILE)
+
+
+def _table3_case(name: str, index: int, cfg: Table3Config, folder: str) -> dict:
+    """Make case ``index`` of the object, recover it with every optimiser single- and multi-image,
+    and write its result file (one torch thread)."""
+    from actnerf_lite.ensemble import NerfEnsemble
+    from actnerf_lite.objects import load_object
+    from actnerf_lite.views import GroundTruthRenderer
+
+    t0 = time.perf_counter()
+    k = OBJECT_NAMES.index(name)
+    with torch_threads(1):
+        ensemble = NerfEnsemble.load(Path(folder) / MODEL_FILE)
+        if cfg.case_source == "flips":
+            case, flips = real_flip_case(name, cfg.seed + 1000 * k, index, image_size=CAPTURE_INTR.width)
+            intr = workcell_intrinsics(CAPTURE_INTR.width)
+        else:
+            obj = load_object(name)
+            case, flips, intr = post_flip_cases(obj, index + 1, cfg.seed + 1000 * k)[index], 0, CAPTURE_INTR
+            renderer = GroundTruthRenderer(obj, intr)
+            try:
+                case.captures = render_captures(renderer, case.T_true, case.T_world_cams)
+            finally:
+                renderer.close()
+        record: dict = {"object": name, "case": index, "flips": flips, "turned_over": case is not None}
+        if case is not None:
+            record.update(start_rot_deg=case.error[0], start_trans_mm=1000 * case.error[1], results={})
+            for multi in (False, True):
+                rec = reacquire(ensemble, case.captures, intr, case.T_nominal,
+                                replace(cfg.recovery, multi=multi, seed=cfg.seed + index))
+                rows = {}
+                for row in TABLE_ROWS:
+                    T, secs = _row_result(rec, row)
+                    rows[row] = {"tight": within(T, case.T_true, TIGHT), "loose": within(T, case.T_true, LOOSE),
+                                 "seconds": secs}
+                rot, trans = geo.pose_error(rec.T_world_obj, case.T_true)
+                rows["combined"].update(rot_deg=rot, trans_mm=1000 * trans, loss_per_image=rec.loss_per_image,
+                                        ok=rec.ok)
+                record["results"]["multi" if multi else "single"] = rows
+    record["seconds"] = time.perf_counter() - t0
+    write_json(_case_path(Path(folder), index), record)
+    return record
+
+
+def _tabulate_table3(folders: dict[str, Path], cfg: Table3Config, out_dir: Path, seconds: float) -> dict:
+    """Table III from the case files there are (cases ``0 .. n_cases - 1`` of each object)."""
     hits = {(row, multi, b): 0 for row in TABLE_ROWS for multi in (False, True) for b in ("tight", "loose")}
     secs = {(row, multi): [] for row in TABLE_ROWS for multi in (False, True)}
     per_object: dict[str, dict] = {}
-    case_rows: list[dict] = []  # one per (case, single/multi): the combined result in detail
-    total = 0
-    for oi, name in enumerate(objects):
-        k = OBJECT_NAMES.index(name)  # seeds follow the object, so split runs reproduce a full one
-        run = fit_object(name, view_set="sphere", n_views=fast_or(24, 16), image_size=fast_or(64, 32),
-                         members=fast_or(5, 3), steps=cfg.fit_steps, seed=seed + k, n_validation=1, progress=False)
-        run.renderer.close()
-        if cfg.case_source == "flips":
-            cases, intr, flips = real_flip_cases(name, cfg.n_cases, seed + 1000 * k, image_size=CAPTURE_INTR.width)
-            renderer = None
-        else:
-            cases, intr, flips = post_flip_cases(run.obj, cfg.n_cases, seed + 1000 * k), CAPTURE_INTR, 0
-            renderer = GroundTruthRenderer(run.obj, CAPTURE_INTR)
-        if not cases:
-            raise RuntimeError(f"table3: no flip of {name} turned it over in {flips} tries")
-        ok_obj = 0
-        for ci, case in enumerate(track(cases, desc=f"table3 {name}", enabled=progress)):
-            caps = case.captures if case.captures is not None else render_captures(renderer, case.T_true,
-                                                                                   case.T_world_cams)
-            for multi in (False, True):
-                rec = reacquire(run.ensemble, caps, intr, case.T_nominal,
-                                replace(cfg.recovery, multi=multi, seed=seed + ci))
+    case_rows: list[dict] = []
+    for name, folder in folders.items():
+        records = [json.loads(p.read_text()) for i in range(cfg.n_cases) if (p := _case_path(folder, i)).exists()]
+        turned = [r for r in records if r["turned_over"]]
+        if not records:
+            continue
+        for r in turned:
+            for images, rows in r["results"].items():
+                multi = images == "multi"
                 for row in TABLE_ROWS:
-                    T, s = _row_result(rec, row)
-                    secs[(row, multi)].append(s)
-                    hits[(row, multi, "tight")] += within(T, case.T_true, TIGHT)
-                    hits[(row, multi, "loose")] += within(T, case.T_true, LOOSE)
-                    if row == "combined" and multi:
-                        ok_obj += within(T, case.T_true, TIGHT)
-                rot, trans = geo.pose_error(rec.T_world_obj, case.T_true)
-                case_rows.append({"object": name, "case": ci, "images": "multi" if multi else "single",
-                                  "start_rot_deg": case.error[0], "start_trans_mm": 1000 * case.error[1],
-                                  "rot_deg": rot, "trans_mm": 1000 * trans,
-                                  "tight": within(rec.T_world_obj, case.T_true, TIGHT),
-                                  "loose": within(rec.T_world_obj, case.T_true, LOOSE),
-                                  "loss_per_image": rec.loss_per_image, "ok": rec.ok, "seconds": rec.seconds})
-        total += len(cases)
-        per_object[name] = {"cases": len(cases), "combined_multi_tight_pct": 100.0 * ok_obj / len(cases),
-                            "fit_steps": run.report.steps, "flips": flips,
-                            "start_rot_deg_max": max(c.error[0] for c in cases),
-                            "start_trans_mm_max": 1000 * max(c.error[1] for c in cases)}
-        if renderer is not None:
-            renderer.close()
-        # written after every object, so that a long run leaves a table even when stopped early
-        rows = _table3_rows(hits, secs, total)
-        done = objects[:oi + 1]
-        note = _table3_note(done, total, cfg, per_object, time.perf_counter() - t_start)
-        note += " Combined multi-image tight per object: " + ", ".join(
-            f"{k} {v['combined_multi_tight_pct']:.0f} %" for k, v in per_object.items()) + "."
-        if len(done) < len(objects):
-            note += f" PARTIAL: {len(done)} of {len(objects)} objects done."
-        paths = write_table(rows, Path(out_dir), "table3", note)
-        write_table(case_rows, Path(out_dir), "table3_cases", "Table III, every case: the combined result.")
-    seconds = time.perf_counter() - t_start
+                    secs[(row, multi)].append(rows[row]["seconds"])
+                    hits[(row, multi, "tight")] += rows[row]["tight"]
+                    hits[(row, multi, "loose")] += rows[row]["loose"]
+                c = rows["combined"]
+                case_rows.append({"object": name, "case": r["case"], "images": images,
+                                  "start_rot_deg": r["start_rot_deg"], "start_trans_mm": r["start_trans_mm"],
+                                  "rot_deg": c["rot_deg"], "trans_mm": c["trans_mm"], "tight": c["tight"],
+                                  "loose": c["loose"], "loss_per_image": c["loss_per_image"], "ok": c["ok"],
+                                  "seconds": c["seconds"]})
+        per_object[name] = {
+            "cases": len(turned), "made": len(records), "not_turned_over": len(records) - len(turned),
+            "flips": sum(r["flips"] for r in records), "seconds": sum(r["seconds"] for r in records),
+            "fit_seconds": json.loads((folder / FIT_FILE).read_text())["seconds"],
+            "combined_multi_tight_pct": (100.0 * sum(r["results"]["multi"]["combined"]["tight"] for r in turned)
+                                         / len(turned)) if turned else float("nan"),
+            "start_rot_deg_max": max((r["start_rot_deg"] for r in turned), default=float("nan")),
+            "start_trans_mm_max": max((r["start_trans_mm"] for r in turned), default=float("nan"))}
+    total = sum(v["cases"] for v in per_object.values())
+    if total == 0:
+        raise ValueError(f"table3: no finished case under {out_dir / TABLE3_RUNS} for {', '.join(folders)}: "
+                         "run it without --no-run first")
+    rows = _table3_rows(hits, secs, total)
+    note = _table3_note(tuple(per_object), total, cfg, per_object)
+    missing = {k: cfg.n_cases - v["made"] for k, v in per_object.items() if v["made"] < cfg.n_cases}
+    missing.update({k: cfg.n_cases for k in folders if k not in per_object})
+    if missing:
+        note += (" PARTIAL: cases still to make: " + ", ".join(f"{k} {v}" for k, v in missing.items())
+                 + f" of {cfg.n_cases} per object.")
+    paths = write_table(rows, out_dir, "table3", note)
+    write_table(case_rows, out_dir, "table3_cases", "Table III, every case: the combined result.")
     comb = next(r for r in rows if r["optimiser"] == "Combined" and r["images"] == "multi")
-    return {"table": "table3", "objects": ",".join(objects), "cases": total,
+    return {"table": "table3", "objects": ",".join(per_object), "cases": total, "partial": bool(missing),
             "combined_multi_tight_pct": comb["tight_pct"], "combined_multi_loose_pct": comb["loose_pct"],
             "seconds": seconds, "markdown": str(paths[0]), "csv": str(paths[1]), "rows": rows,
-            "per_object": per_object, "cases_csv": str(Path(out_dir) / "table3_cases.csv")}
+            "per_object": per_object, "cases_csv": str(out_dir / "table3_cases.csv")}
 
 
 def _table3_rows(hits: dict, secs: dict, total: int) -> list[dict]:
@@ -264,22 +403,30 @@ def _table3_rows(hits: dict, secs: dict, total: int) -> list[dict]:
     return rows
 
 
-def _table3_note(objects, total, cfg: Table3Config, per_object: dict, seconds: float) -> str:
+def _table3_note(objects, total, cfg: Table3Config, per_object: dict) -> str:
     rc = cfg.recovery
     if cfg.case_source == "flips":
         start = max(v["start_rot_deg_max"] for v in per_object.values()), max(
             v["start_trans_mm_max"] for v in per_object.values())
+        unturned = sum(v["not_turned_over"] for v in per_object.values())
         cases = (f"{total} post-flip poses from real workcell flips of the default grasp "
-                 f"({sum(v['flips'] for v in per_object.values())} flips; intended pose off the true one by up to "
-                 f"{start[0]:.1f} deg / {start[1]:.1f} mm), recovery captures taken by the arms and segmented")
+                 f"({sum(v['flips'] for v in per_object.values())} flips"
+                 + (f"; {unturned} cases had no flip turn the object over in 3 draws" if unturned else "")
+                 + f"; intended pose off the true one by up to {start[0]:.1f} deg / {start[1]:.1f} mm), "
+                 "recovery captures taken by the arms and segmented")
     else:
         cases = f"{total} synthetic post-flip poses (yaw error up to 15 deg, position 2-10 mm), rendered captures"
+    work = sum(v["seconds"] for v in per_object.values())
     return (f"Pose re-acquisition success (Table III). Objects: {', '.join(objects)}; {cases}; loss {rc.loss}; "
             f"each scipy optimiser from the "
             f"nominal pose and {rc.n_starts} perturbed starts, {rc.max_evals} evaluations per run; Adam from the "
             f"nominal pose ({rc.adam_steps} steps); Combined: the lowest loss over every run, then "
             f"{rc.polish_steps} Adam steps from it. Tight: < 2 deg and < 0.5 cm; loose: < 5 deg and < 1 cm. "
-            f"Seconds per recovery: wall time of that row's runs, 2 CPU cores. Total {seconds:.0f} s.")
+            f"Seconds per recovery: that row's runs, one torch thread. The cases took {work:.0f} s "
+            f"({work / max(total, 1):.0f} s each: flip, captures and every recovery), the model fits "
+            f"{sum(v['fit_seconds'] for v in per_object.values()):.0f} s more. "
+            "Combined multi-image tight per object: " + ", ".join(
+                f"{k} {v['combined_multi_tight_pct']:.0f} % of {v['cases']}" for k, v in per_object.items()) + ".")
 
 
 #: Registry used by ``python -m actnerf_lite reproduce``: name -> (function, its config class).

@@ -94,6 +94,21 @@ def _record_failure(folder: Path, exc: BaseException) -> str:
 
 def _run_on_ray(configs: list[LoopConfig], dirs: list[Path], address: str | None, say) -> dict[int, str]:
     """Run on Ray; returns {index: error message} of the runs that failed."""
+    tasks = [(asdict(c), str(d.resolve())) for c, d in zip(configs, dirs)]
+    errors = ray_map(_run_one, tasks, [d.name for d in dirs], address, say)
+    for k in range(len(dirs)):
+        if k not in errors:
+            (dirs[k] / ERROR_FILE).unlink(missing_ok=True)  # an earlier attempt's error
+    return {k: _record_failure(dirs[k], exc) for k, exc in errors.items()}
+
+
+def ray_map(fn: Callable, tasks: Sequence[tuple], names: Sequence[str], address: str | None,
+            say: Callable[[str], None]) -> dict[int, BaseException]:
+    """Call ``fn(*task)`` for every task on Ray, one CPU each, and say each one that ends.
+
+    ``address``: a running cluster's (``ray.init(address=...)``), or None for a local Ray with one
+    worker per core; a Ray this process already runs is used as it is. Returns {index: the
+    exception} of the tasks that raised; the others' results stay where ``fn`` wrote them."""
     try:
         import ray
     except ImportError as exc:
@@ -109,8 +124,8 @@ def _run_on_ray(configs: list[LoopConfig], dirs: list[Path], address: str | None
             ray.init(num_cpus=os.cpu_count() or 1, include_dashboard=False, log_to_driver=False,
                      object_store_memory=200 * 1024**2, runtime_env={"env_vars": env})
     try:
-        remote = ray.remote(num_cpus=1)(_run_one)
-        pending = {remote.remote(asdict(c), str(d.resolve())): k for k, (c, d) in enumerate(zip(configs, dirs))}
+        remote = ray.remote(num_cpus=1)(fn)
+        pending = {remote.remote(*task): k for k, task in enumerate(tasks)}
         done, failed = 0, {}
         while pending:
             ready, _ = ray.wait(list(pending), num_returns=1)
@@ -119,11 +134,10 @@ def _run_on_ray(configs: list[LoopConfig], dirs: list[Path], address: str | None
                 done += 1
                 try:
                     ray.get(ref)
-                    (dirs[k] / ERROR_FILE).unlink(missing_ok=True)  # an earlier attempt's error
-                    say(f"[{done}/{len(configs)}] {dirs[k].name} finished")
-                except Exception as exc:  # noqa: BLE001  (a run's error, raised on its worker)
-                    failed[k] = _record_failure(dirs[k], getattr(exc, "cause", None) or exc)
-                    say(f"[{done}/{len(configs)}] {dirs[k].name} failed")
+                    say(f"[{done}/{len(tasks)}] {names[k]} finished")
+                except Exception as exc:  # noqa: BLE001  (a task's error, raised on its worker)
+                    failed[k] = getattr(exc, "cause", None) or exc
+                    say(f"[{done}/{len(tasks)}] {names[k]} failed")
         return failed
     finally:
         if started:

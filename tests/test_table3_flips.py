@@ -1,20 +1,26 @@
 """Table III's post-flip cases from real workcell flips: the true pose is the simulator's (turned
 over), the captures are the arms' (segmented masks that cover the object where the truth says it
-is), and a fast table3 run on one real-flip case reports every row."""
+is); a fast table3 run reports every row, resumes without redoing a case, and gives the same case
+on Ray as in this process."""
 from __future__ import annotations
+
+import json
+import shutil
+from dataclasses import replace
 
 import numpy as np
 import pytest
 
 from actnerf_lite.cameras import project_points
 from actnerf_lite.configs import RecoveryConfig, Table3Config
-from actnerf_lite.experiments import TABLE_ROWS, real_flip_cases, table3
+from actnerf_lite.experiments import TABLE3_RUNS, TABLE_ROWS, real_flip_case, table3, workcell_intrinsics
 from actnerf_lite.objects import load_object
 
 
 def test_real_flip_cases_are_turned_over_and_seen_by_the_arms():
-    (case,), intr, flips = real_flip_cases("rubiks", 1, seed=5, image_size=32)
-    assert flips >= 1 and intr.width == 32
+    case, flips = real_flip_case("rubiks", seed=5, index=0, image_size=32)
+    intr = workcell_intrinsics(32)
+    assert flips >= 1
     assert case.T_true[:3, 2] @ [0.0, 0.0, 1.0] < -0.9  # the simulator's pose: upside down
     assert case.T_nominal[:3, 2] @ [0.0, 0.0, 1.0] < -0.99  # the intended pose too
     rot, pos = case.error
@@ -31,15 +37,53 @@ def test_real_flip_cases_are_turned_over_and_seen_by_the_arms():
         assert 0.5 * side_px ** 2 < mask.sum() < 3.0 * side_px ** 2  # about the cube's size in the image
 
 
-def test_table3_from_one_real_flip_fast(tmp_path):
-    small = RecoveryConfig(optimisers=("nelder-mead", "cobyla", "powell", "adam"), n_starts=1, max_evals=20,
-                           adam_steps=10, polish_steps=5)
-    cfg = Table3Config(n_cases=1, fit_steps=60, recovery=small)
-    out = table3(("rubiks",), cfg, tmp_path, progress=False)
-    assert out["cases"] == 1 and out["per_object"]["rubiks"]["flips"] >= 1
+SMALL = RecoveryConfig(optimisers=("nelder-mead", "cobyla", "powell", "adam"), n_starts=1, max_evals=20,
+                       adam_steps=10, polish_steps=5)
+
+
+def _case(folder, index):
+    record = json.loads((folder / f"case_{index:03d}.json").read_text())
+    record.pop("seconds")
+    for rows in record.get("results", {}).values():
+        for row in rows.values():
+            row.pop("seconds")
+    return record
+
+
+def test_table3_from_real_flips_resumes_and_matches_ray(tmp_path):
+    cfg = Table3Config(n_cases=1, fit_steps=60, recovery=SMALL)
+    out = table3(("rubiks",), cfg, tmp_path / "serial", progress=False)
+    assert out["cases"] == 1 and out["per_object"]["rubiks"]["flips"] >= 1 and not out["partial"]
     assert {r["optimiser"] for r in out["rows"]} == {"Nelder-Mead", "COBYLA", "Powell", "Combined", "Adam (iNeRF)"}
     assert len(out["rows"]) == 2 * len(TABLE_ROWS)
     assert all(r["tight_pct"] in (0.0, 100.0) and r["loose_pct"] >= r["tight_pct"] for r in out["rows"])
-    assert "real workcell flips" in (tmp_path / "table3.md").read_text()
+    assert "real workcell flips" in (tmp_path / "serial" / "table3.md").read_text()
+    folder = tmp_path / "serial" / TABLE3_RUNS / "rubiks_s0"
+    first = (folder / "case_000.json").stat().st_mtime_ns, (folder / "model.pt").stat().st_mtime_ns
+
+    # two cases: only the second is made, the model and the first case are read back
+    more = replace(cfg, n_cases=2)
+    ray_dir = tmp_path / "ray" / TABLE3_RUNS / "rubiks_s0"
+    shutil.copytree(folder, ray_dir)  # the same start for the Ray run below
+    out2 = table3(("rubiks",), more, tmp_path / "serial", progress=False)
+    assert out2["cases"] == 2
+    assert ((folder / "case_000.json").stat().st_mtime_ns, (folder / "model.pt").stat().st_mtime_ns) == first
+
+    # the second case made on a local Ray is the one made in this process
+    out3 = table3(("rubiks",), replace(more, use_ray=True), tmp_path / "ray", progress=False)
+    assert out3["cases"] == 2
+    assert _case(ray_dir, 1) == _case(folder, 1)
+    hits = lambda out: [(r["optimiser"], r["images"], r["tight_pct"], r["loose_pct"]) for r in out["rows"]]  # noqa: E731
+    assert hits(out3) == hits(out2)
+
+    # tabulating only: a partial table says so; an empty folder is a clear error
+    part = table3(("rubiks",), replace(cfg, n_cases=3, run_missing=False), tmp_path / "serial", progress=False)
+    assert part["cases"] == 2 and part["partial"] and not (folder / "case_002.json").exists()
+    assert "PARTIAL: cases still to make: rubiks 1 of 3" in (tmp_path / "serial" / "table3.md").read_text()
+    with pytest.raises(ValueError, match="no finished case"):
+        table3(("rubiks",), replace(cfg, run_missing=False), tmp_path / "empty", progress=False)
+    # another configuration in the same folder is refused, naming what differs
+    with pytest.raises(ValueError, match="another Table III configuration.*fit_steps"):
+        table3(("rubiks",), replace(cfg, fit_steps=61), tmp_path / "serial", progress=False)
     with pytest.raises(ValueError, match="case_source"):
         table3(("rubiks",), Table3Config(n_cases=1, case_source="dream"), tmp_path)

@@ -21,8 +21,6 @@ TABLE_HELP: dict[str, str] = {
     "table3": "pose re-acquisition success per optimiser, single vs multi-image (Table III)",
     "gsr": "grasp success rate of the final models of finished runs, per policy (Fig. 7)",
 }
-#: The tables that are sweeps of loop runs (the others take --cases).
-SWEEPS = ("table1", "budget", "table2")
 
 HELP = "reproduce a table of the paper (" + ", ".join(TABLE_HELP) + "), writing Markdown and CSV"
 
@@ -45,11 +43,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     sweep.add_argument("--iterations", type=int, default=None,
                        help=f"iterations per run ({default_text(SweepConfig, 'iterations')})")
     sweep.add_argument("--ray", nargs="?", const="", default=None, metavar="ADDRESS",
-                       help="run on Ray: a running cluster's ADDRESS (e.g. auto or ray://host:10001), or a local "
-                            "Ray with one worker per core when no address is given (default: one run after "
-                            "another in this process)")
+                       help="sweeps and table3: run on Ray, a running cluster's ADDRESS (e.g. auto or "
+                            "ray://host:10001), or a local Ray with one worker per core when no address is given "
+                            "(default: one run, or one table3 case, after another in this process)")
     sweep.add_argument("--no-run", action="store_true",
-                       help="run nothing: tabulate the runs under OUT/runs that have finished (a partial table)")
+                       help="sweeps and table3: run nothing, tabulate what has finished (the runs under OUT/runs, "
+                            "the cases under OUT/table3_runs): a partial table")
     t3 = parser.add_argument_group("table3")
     t3.add_argument("--cases", type=int, default=None,
                     help=f"cases per object ({default_text(Table3Config, 'n_cases')})")
