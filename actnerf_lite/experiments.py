@@ -21,10 +21,11 @@ folder (``<out>/table3_runs/<object>_s<seed>/case_NNN.json``, beside the object'
 the cases can be made in any order, on Ray workers or one after another here, a stopped run resumes
 with the missing ones, and the table is built from the files.
 
-Measured from real flips (``Table3Config(n_cases=6)``: 6 cases per object, 30 in all, 31 flips;
-2 CPU cores at load 5-8, 2341 s): Combined multi-image tight 100 %, loose 100 % (single-image
-100 / 100; Powell multi 100 / 100, Nelder-Mead 97 / 100, COBYLA 80 / 97, Adam 93 / 93). The mug's
-flips land 10.5-10.8 deg and 2-4 cm off the intended pose, the others within 2.2 deg / 5.5 mm.
+Measured at the defaults (``reproduce table3 --ray``: 30 cases per object, 150 in all, 151 flips;
+2 Ray workers on 2 CPU cores, 48 min): Combined multi-image tight 99.3 %, loose 99.3 % (single-image
+96.0 / 99.3; Powell multi 99.3 / 99.3, Nelder-Mead 96.0 / 99.3, COBYLA 76.0 / 92.7, Adam 90.7 / 91.3).
+The mug's flips land a median 10.3 deg / 22 mm off the intended pose, the others within 3.4 deg /
+6 mm; the one miss is a mug flip that landed 47.7 deg / 51 mm off, beyond the recovery's starts.
 """
 from __future__ import annotations
 
