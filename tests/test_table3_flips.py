@@ -87,3 +87,16 @@ def test_table3_from_real_flips_resumes_and_matches_ray(tmp_path):
         table3(("rubiks",), replace(cfg, fit_steps=61), tmp_path / "serial", progress=False)
     with pytest.raises(ValueError, match="case_source"):
         table3(("rubiks",), Table3Config(n_cases=1, case_source="dream"), tmp_path)
+
+
+def test_table3_synthetic_cases_fast(tmp_path):
+    """The seeded-error source: the cases start within its bounds (yaw <= 15 deg, 2-10 mm), the
+    captures are rendered, and every recovery of a well-fitted model lands loose."""
+    cfg = Table3Config(n_cases=2, fit_steps=60, recovery=SMALL, case_source="synthetic")
+    out = table3(("rubiks",), cfg, tmp_path, progress=False)
+    assert out["cases"] == 2 and out["per_object"]["rubiks"]["flips"] == 0
+    assert "synthetic post-flip poses" in (tmp_path / "table3.md").read_text()
+    for i in range(2):
+        case = _case(tmp_path / TABLE3_RUNS / "rubiks_s0", i)
+        assert case["start_rot_deg"] <= 15.0 + 1e-6 and 2.0 - 1e-6 <= case["start_trans_mm"] <= 10.0 + 1e-6
+        assert case["results"]["multi"]["combined"]["loose"]
