@@ -423,6 +423,7 @@ def _table3_note(objects, total, cfg: Table3Config, per_object: dict) -> str:
             f"nominal pose and {rc.n_starts} perturbed starts, {rc.max_evals} evaluations per run; Adam from the "
             f"nominal pose ({rc.adam_steps} steps); Combined: the lowest loss over every run, then "
             f"{rc.polish_steps} Adam steps from it. Tight: < 2 deg and < 0.5 cm; loose: < 5 deg and < 1 cm. "
+            f"Paper columns: the paper's Table III (— where it has no such row). "
             f"Seconds per recovery: that row's runs, one torch thread. The cases took {work:.0f} s "
             f"({work / max(total, 1):.0f} s each: flip, captures and every recovery), the model fits "
             f"{sum(v['fit_seconds'] for v in per_object.values()):.0f} s more. "

@@ -26,6 +26,8 @@ def write_table(rows: list[dict], out_dir: Path, name: str, note: str = "") -> t
     def fmt(v):
         if not isinstance(v, float):
             return str(v)
+        if np.isnan(v):
+            return "—"  # no value, e.g. a row the paper does not have
         return f"{v:.1f}" if abs(v) >= 1 or v == 0 or not np.isfinite(v) else f"{v:.3g}"
 
     lines = [f"# {name}", "", note, "", "| " + " | ".join(keys) + " |", "|" + "---|" * len(keys)]
