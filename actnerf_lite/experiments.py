@@ -244,17 +244,16 @@ def _run_table3(folders: dict[str, Path], cfg: Table3Config, progress: bool) -> 
 
     say = lambda msg: print(msg, file=sys.stderr, flush=True)  # noqa: E731
 
-    def run_all(fn: Callable, tasks: list[tuple], names: list[str]) -> dict[int, BaseException]:
+    def run_all(fn: Callable, tasks: list[tuple], names: list[str], desc: str) -> dict[int, BaseException]:
         if cfg.use_ray and tasks:
             return ray_map(fn, tasks, names, cfg.address, say)
         errors = {}
-        for k, task in enumerate(track(tasks, desc="table3", enabled=progress)):
+        for k, task in enumerate(track(tasks, desc=desc, enabled=progress)):  # a bar, or a line per task
             try:
                 fn(*task)
-                say(f"[{k + 1}/{len(tasks)}] {names[k]} finished")
             except Exception as exc:  # noqa: BLE001  (one failure is reported, the others go on)
                 errors[k] = exc
-                say(f"[{k + 1}/{len(tasks)}] {names[k]} failed: {type(exc).__name__}: {exc}")
+                say(f"{names[k]} failed: {type(exc).__name__}: {exc}")
         return errors
 
     fits = [(name, cfg, str(folder)) for name, folder in folders.items() if not (folder / MODEL_FILE).exists()]
@@ -264,10 +263,10 @@ def _run_table3(folders: dict[str, Path], cfg: Table3Config, progress: bool) -> 
     say(f"table3: {n_all} cases under {next(iter(folders.values())).parent}, {n_all - len(cases)} done, "
         f"{len(cases)} to make" + (f", {len(fits)} models to fit" if fits else "")
         + (" on Ray" if cfg.use_ray and cases else ""))
-    errors = run_all(_fit_table3_model, fits, [f"fit {t[0]}" for t in fits])
+    errors = run_all(_fit_table3_model, fits, [f"fit {t[0]}" for t in fits], "table3 model fits")
     failed = {f"fit {fits[k][0]}": exc for k, exc in errors.items()}
     cases = [t for t in cases if f"fit {t[0]}" not in failed]  # no model, no case
-    errors = run_all(_table3_case, cases, [f"{t[0]} case {t[1]}" for t in cases])
+    errors = run_all(_table3_case, cases, [f"{t[0]} case {t[1]}" for t in cases], "table3 cases")
     failed.update({f"{cases[k][0]} case {cases[k][1]}": exc for k, exc in errors.items()})
     if failed:
         raise RuntimeError("table3: " + "; ".join(f"{k}: {type(e).__name__}: {e}" for k, e in failed.items())
