@@ -94,20 +94,27 @@ def _record_failure(folder: Path, exc: BaseException) -> str:
 
 def _run_on_ray(configs: list[LoopConfig], dirs: list[Path], address: str | None, say) -> dict[int, str]:
     """Run on Ray; returns {index: error message} of the runs that failed."""
-    tasks = [(asdict(c), str(d.resolve())) for c, d in zip(configs, dirs)]
-    errors = ray_map(_run_one, tasks, [d.name for d in dirs], address, say)
-    for k in range(len(dirs)):
-        if k not in errors:
+    failed: dict[int, str] = {}
+
+    def on_end(k: int, exc: BaseException | None) -> None:  # as each run ends, not after the sweep
+        if exc is None:
             (dirs[k] / ERROR_FILE).unlink(missing_ok=True)  # an earlier attempt's error
-    return {k: _record_failure(dirs[k], exc) for k, exc in errors.items()}
+        else:
+            failed[k] = _record_failure(dirs[k], exc)
+
+    tasks = [(asdict(c), str(d.resolve())) for c, d in zip(configs, dirs)]
+    ray_map(_run_one, tasks, [d.name for d in dirs], address, say, on_end)
+    return failed
 
 
 def ray_map(fn: Callable, tasks: Sequence[tuple], names: Sequence[str], address: str | None,
-            say: Callable[[str], None]) -> dict[int, BaseException]:
+            say: Callable[[str], None],
+            on_end: Callable[[int, BaseException | None], None] | None = None) -> dict[int, BaseException]:
     """Call ``fn(*task)`` for every task on Ray, one CPU each, and say each one that ends.
 
     ``address``: a running cluster's (``ray.init(address=...)``), or None for a local Ray with one
-    worker per core; a Ray this process already runs is used as it is. Returns {index: the
+    worker per core; a Ray this process already runs is used as it is. ``on_end(index, exception
+    or None)`` runs as each task ends, e.g. to record a failure at once. Returns {index: the
     exception} of the tasks that raised; the others' results stay where ``fn`` wrote them."""
     try:
         import ray
@@ -137,7 +144,10 @@ def ray_map(fn: Callable, tasks: Sequence[tuple], names: Sequence[str], address:
                     say(f"[{done}/{len(tasks)}] {names[k]} finished")
                 except Exception as exc:  # noqa: BLE001  (a task's error, raised on its worker)
                     failed[k] = getattr(exc, "cause", None) or exc
-                    say(f"[{done}/{len(tasks)}] {names[k]} failed")
+                    first = (str(failed[k]).splitlines() or [""])[0]
+                    say(f"[{done}/{len(tasks)}] {names[k]} failed: {type(failed[k]).__name__}: {first}")
+                if on_end is not None:
+                    on_end(k, failed.get(k))
         return failed
     finally:
         if started:

@@ -13,7 +13,7 @@ from actnerf_lite import loop as loop_module
 from actnerf_lite.configs import POLICY_NAMES, LoopConfig, SweepConfig
 from actnerf_lite.paper_numbers import PAPER_TABLE1
 from actnerf_lite.runfolder import RunFolder
-from actnerf_lite.sweeps import run_dirs, run_many
+from actnerf_lite.sweeps import ray_map, run_dirs, run_many
 from actnerf_lite.tables import table1
 
 
@@ -128,3 +128,21 @@ def test_a_failing_run_is_recorded_and_the_sweep_goes_on(tmp_path, monkeypatch):
     monkeypatch.setattr(loop_module, "run", real_run)  # fixed: the next sweep retries it
     metrics = run_many([tiny(seed=1), tiny(seed=0)], tmp_path, progress=False)
     assert metrics[0]["seed"] == 1 and not (tmp_path / "rubiks_random_s1" / "error.txt").exists()
+
+
+def test_ray_map_reports_each_task_as_it_ends(tmp_path):
+    """On Ray, a task that raises is reported with its error as it ends (a sweep stopped later
+    keeps the record), and the other tasks still run."""
+    def double_or_fail(x: int, out: str) -> None:  # defined here, so Ray ships it by value
+        if x < 0:
+            raise ValueError(f"negative {x}")
+        with open(out, "w") as fh:
+            fh.write(str(2 * x))
+
+    said, ended = [], []
+    errors = ray_map(double_or_fail, [(-1, str(tmp_path / "a")), (3, str(tmp_path / "b"))], ["a", "b"], None,
+                     said.append, lambda k, exc: ended.append((k, type(exc).__name__ if exc else None)))
+    assert sorted(ended) == [(0, "ValueError"), (1, None)]
+    assert list(errors) == [0] and "negative -1" in str(errors[0])
+    assert (tmp_path / "b").read_text() == "6" and not (tmp_path / "a").exists()
+    assert any("a failed: ValueError: negative -1" in line for line in said)
