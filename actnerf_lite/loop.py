@@ -471,9 +471,12 @@ class ActiveLearningLoop:
         before = [] if self.cfg.oracle_pose else self._recovery_captures(T_before, 20.0, "reference")
         reference = pose_loss(self.learner, before, self.intr, T_before, config) if before else float("nan")
         res = self.wc.flip(grasp)
-        self._record_frame("flip")
         info: dict[str, Any] = {"ok": bool(res.ok), "reason": res.reason, "arm": res.arm,
                                 "executed": bool(res.seconds_sim > 0.0)}
+        if res.arm_stopped:  # the arm may hold the object up: away with it before the moves' reference
+            out = self.wc.withdraw(res.arm)
+            info["withdrawn"] = "ok" if out.ok else out.reason
+        self._record_frame("flip")
         if not info["executed"]:
             return info
         self.flips_done += 1

@@ -281,3 +281,25 @@ def test_the_oracle_pose_ablation_believes_the_true_pose_after_the_flip(tmp_path
     assert rec["believed_object_error"]["rot_deg"] < 0.5 and rec["believed_object_error"]["pos_m"] < 0.001
     assert not list((tmp_path / "o" / "captures").glob("*recovery*"))
     assert not list((tmp_path / "o" / "captures").glob("*reference*"))
+
+
+def test_a_flip_stopped_by_the_guard_withdraws_the_arm_before_the_recovery(tmp_path, monkeypatch):
+    """When the touch guard stops the flip's arm (e.g. against the object falling over), the loop
+    parks that arm and lets the object settle before it takes the reference of its move checks."""
+    from actnerf_lite.sim.arms import Execution
+    from actnerf_lite.sim.flip import FlipResult, intended_flip_pose
+    from actnerf_lite.sim.workcell import Workcell
+
+    monkeypatch.setattr(ActiveLearningLoop, "_grasp_check", _always_the_default_grasp)
+    calls = []
+
+    def stopped_flip(self, grasp=None):  # the guard stopped the retreat; nothing else moved
+        T_intended = intended_flip_pose(grasp, self.believed_object_pose, self.obj, self.layout)
+        return FlipResult(False, "retreat: touched the object while moving", T_intended, "left", 0.1, 0.5,
+                          arm_stopped=True)
+
+    monkeypatch.setattr(Workcell, "flip", stopped_flip)
+    monkeypatch.setattr(Workcell, "withdraw", lambda self, arm: calls.append(arm) or Execution(True, "ok", 1.0))
+    run(tiny(policy="random", flip=True, iterations=1), tmp_path / "w")
+    flip = RunFolder(tmp_path / "w").records()[1]["flip"]
+    assert calls == ["left"] and flip["withdrawn"] == "ok" and not flip["ok"]

@@ -71,26 +71,30 @@ def test_a_path_into_the_object_is_refused_with_the_reason():
     wc.close()
 
 
-def test_the_guard_stops_an_arm_before_it_touches_the_object():
-    """With a wrong belief (the box believed 50 cm away) the planner sends the arm through the true
-    box: the touch guard stops it, the move fails with the reason, the box stays put; with the
-    belief corrected, the stopped arm backs out and the next move works."""
-    wc = Workcell("cheezit", seed=0, image_size=16)
-    truth = Truth(wc)
-    T0 = truth.object_pose()
-    c = T0[:3, 3]
+def _stop_an_arm_at_the_box(wc: Workcell, T0: np.ndarray):
+    """With a wrong belief (the box believed 50 cm away) the planner sends an arm through the true
+    box; the touch guard must stop it, leaving the box where it was. Returns that move."""
+    truth, c = Truth(wc), T0[:3, 3]
     wrong = T0.copy()
     wrong[1, 3] += 0.5
     wc.set_believed_object_pose(wrong)
-    stopped = None
     for offset in [(0.12, 0.0, 0.08), (-0.12, 0.0, 0.08), (0.0, 0.12, 0.06), (0.0, -0.12, 0.06)]:
         mr = wc.move(geo.look_at(c + np.asarray(offset), c))
         mm, deg = shift(T0, truth.object_pose())
         assert mm < MAX_SHIFT_MM and deg < MAX_TURN_DEG, (offset, mr.reason, mm, deg)
         if not mr.ok and "touched the object" in mr.reason:
-            stopped = mr
-            break
-    assert stopped is not None, "a move through the true box should have been stopped"
+            return mr
+    raise AssertionError("a move through the true box should have been stopped")
+
+
+def test_the_guard_stops_an_arm_before_it_touches_the_object():
+    """The touch guard stops the arm, the move fails with the reason, the box stays put; with the
+    belief corrected, the stopped arm backs out and the next move works."""
+    wc = Workcell("cheezit", seed=0, image_size=16)
+    truth = Truth(wc)
+    T0 = truth.object_pose()
+    c = T0[:3, 3]
+    stopped = _stop_an_arm_at_the_box(wc, T0)
     assert stopped.T_world_cam is None
     arm = stopped.arm
     np.testing.assert_allclose(wc.commanded_q(arm), wc.data.qpos[wc.arms[arm].qpos], atol=0.02)  # it holds
@@ -99,6 +103,23 @@ def test_the_guard_stops_an_arm_before_it_touches_the_object():
     assert mr.ok, mr.reason
     mm, deg = shift(T0, truth.object_pose())
     assert mm < MAX_SHIFT_MM and deg < MAX_TURN_DEG
+    wc.close()
+
+
+def test_withdraw_parks_a_stopped_arm_without_knowing_where_the_object_is():
+    """After a stop the robot does not know where the object is (after a failed flip nobody does):
+    withdraw parks the arm, checking the path against the table and the other arm only, and the
+    guard keeps it from coming closer to the true box, so the box stays put and at rest."""
+    wc = Workcell("cheezit", seed=0, image_size=16)
+    truth = Truth(wc)
+    T0 = truth.object_pose()
+    arm = _stop_an_arm_at_the_box(wc, T0).arm
+    out = wc.withdraw(arm)  # the belief is still the wrong one, 50 cm away
+    assert out.ok, out.reason
+    np.testing.assert_allclose(wc.commanded_q(arm), PARK)
+    mm, deg = shift(T0, truth.object_pose())
+    assert mm < MAX_SHIFT_MM and deg < MAX_TURN_DEG
+    assert wc._object_at_rest()
     wc.close()
 
 

@@ -207,6 +207,9 @@ class FlipResult:
     seconds_sim: float = 0.0
     rot_err_deg: float = float("nan")
     pos_err_m: float = float("nan")
+    #: the touch guard stopped the arm on the way (it holds where it stopped, maybe against the
+    #: object: :meth:`~actnerf_lite.sim.workcell.Workcell.withdraw` takes it away)
+    arm_stopped: bool = False
 
 
 @dataclass
@@ -444,7 +447,7 @@ class FlipPlanner:
         run = self._execute(plan)
         if run.stopped:
             return FlipResult(False, run.stopped, plan.T_world_obj_intended, plan.arm, time.perf_counter() - t0,
-                              wc.data.time - sim0)
+                              wc.data.time - sim0, arm_stopped=True)
         ok, why, rot, pos = evaluate_flip(truth, plan.T_world_obj_intended, wc.layout.table_top_z, up0)
         return FlipResult(ok and not run.lost, run.lost or why, plan.T_world_obj_intended, plan.arm,
                           time.perf_counter() - t0, wc.data.time - sim0, rot, pos)

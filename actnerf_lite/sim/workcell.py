@@ -402,6 +402,25 @@ class Workcell:
             self._believed_obj = rest.copy()
         return rest
 
+    def withdraw(self, arm: str, max_settle_s: float = 4.0) -> "Execution":
+        """Park ``arm`` after the touch guard stopped it next to the object (e.g. a flip whose
+        retreat met the object as it fell over), then let the object come to rest (at most
+        ``max_settle_s`` simulated seconds). Where the object is, nobody knows yet (the pose
+        recovery comes after), so the path is checked against the table and the other arm only,
+        and the touch guard watches the true object: the arm stops if it comes any closer to it.
+        Not ok, with the reason, when no such path exists or the guard stopped it again."""
+        arm = check_arm(arm)
+        path = self.plan_joint_path(arm, PARK, allow=np.concatenate([self.arms[arm].geoms, self.object_geoms]))
+        if not path.ok:
+            return Execution(False, f"cannot withdraw the {arm} arm: {path.reason}", 0.0)
+        sim0 = self.data.time
+        run = self.run_path(path)
+        waited = 0.0
+        while waited < max_settle_s - 1e-9 and not self._object_at_rest():
+            self.step(0.25)
+            waited += 0.25
+        return Execution(run.ok, run.reason, self.data.time - sim0)
+
     def _object_at_rest(self) -> bool:
         v = self.data.qvel[self._obj_dof:self._obj_dof + 6]
         return bool(np.linalg.norm(v[:3]) < REST_SPEED[0] and np.linalg.norm(v[3:]) < REST_SPEED[1])
@@ -606,11 +625,13 @@ class Workcell:
         return Clearance(True, "ok", worst)
 
     def plan_joint_path(self, arm: str, q_to: np.ndarray, q_from: np.ndarray | None = None,
-                        T_obj: np.ndarray | None = None, others: dict[str, np.ndarray] | None = None) -> JointPath:
+                        T_obj: np.ndarray | None = None, others: dict[str, np.ndarray] | None = None,
+                        allow: np.ndarray | None = None) -> JointPath:
         """A checked joint path of ``arm`` from ``q_from`` (default: its commanded joints) to
         ``q_to``, with the object at ``T_obj`` (default: believed) and the other arm at ``others``
         (default: parked): straight, or through a raised home posture turned toward the start/goal,
-        with the wrist set first or last; the first option that :meth:`check_path` passes."""
+        with the wrist set first or last; the first option that :meth:`check_path` passes (pairs of
+        geoms both in ``allow`` are not checked)."""
         arm = check_arm(arm)
         q_from = self._commanded[arm].copy() if q_from is None else np.asarray(q_from, float)
         q_to = np.asarray(q_to, float)
@@ -623,7 +644,7 @@ class Workcell:
         first = ""
         for vias in options:
             way = np.array(vias + [q_to])
-            check = self.check_path(arm, way, q_from, T_obj=T_obj, others=others)
+            check = self.check_path(arm, way, q_from, T_obj=T_obj, others=others, allow=allow)
             if check.ok:
                 return JointPath(True, "ok", arm, way)
             first = first or check.reason
