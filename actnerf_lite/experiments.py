@@ -219,12 +219,12 @@ def _table3_folder(out_dir: str | Path, name: str, cfg: Table3Config) -> Path:
     made with another one is refused (its cases would not be this table's)."""
     folder = Path(out_dir) / TABLE3_RUNS / f"{name}_s{cfg.seed}"
     made = {k: v for k, v in asdict(cfg).items() if k not in ("n_cases", "use_ray", "address", "run_missing")}
-    made["object"] = name
+    made = json.loads(json.dumps({**made, "object": name}))  # as it reads back (tuples become lists)
     path = folder / "config.json"
     if path.exists():
         old = json.loads(path.read_text())
-        if old != json.loads(json.dumps(made)):
-            diff = sorted(k for k in set(old) | set(made) if old.get(k) != json.loads(json.dumps(made)).get(k))
+        if old != made:
+            diff = sorted(k for k in set(old) | set(made) if old.get(k) != made.get(k))
             raise ValueError(f"{folder} was made with another Table III configuration (differs in {', '.join(diff)}):"
                              f" use another --out, or delete that folder to start it again")
     elif cfg.run_missing:
