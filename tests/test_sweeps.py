@@ -35,8 +35,15 @@ def records_without_timings(folder) -> list[dict]:
     return strip(RunFolder(folder).records())
 
 
-def test_table1_has_every_policy_both_sections_and_the_papers_numbers(tmp_path):
-    res = table1(objects=("rubiks",), config=SweepConfig(seeds=(0,), iterations=1), out_dir=tmp_path, base=tiny())
+@pytest.fixture(scope="module")
+def rubiks_table1(tmp_path_factory):
+    """A fast Table I of the Rubik's cube, every policy, both sections, one seed: (its result, its folder)."""
+    out = tmp_path_factory.mktemp("table1")
+    return table1(objects=("rubiks",), config=SweepConfig(seeds=(0,), iterations=1), out_dir=out, base=tiny()), out
+
+
+def test_table1_has_every_policy_both_sections_and_the_papers_numbers(rubiks_table1):
+    res, tmp_path = rubiks_table1
     assert res["runs"] == res["runs_finished"] == 2 * len(POLICY_NAMES)
     md = (tmp_path / "table1.md").read_text()
     for policy in POLICY_NAMES:
@@ -96,12 +103,15 @@ def test_a_bad_row_name_is_refused_before_anything_runs(tmp_path):
     assert not (tmp_path / "runs").exists()
 
 
-def test_summaries_rebuild_the_same_table_without_running(tmp_path):
+def test_summaries_rebuild_the_same_table_without_running(rubiks_table1, tmp_path):
     from actnerf_lite.runfolder import export_summaries
 
+    runs = rubiks_table1[1] / "runs"
     cfg = SweepConfig(seeds=(0,), iterations=1, rows=("random",))
-    first = table1(objects=("rubiks",), config=cfg, out_dir=tmp_path / "full", base=tiny())
-    export_summaries(tmp_path / "full" / "runs", tmp_path / "slim" / "runs")
+    first = table1(objects=("rubiks",), config=replace(cfg, run_missing=False, runs_root=str(runs)),
+                   out_dir=tmp_path / "full", base=tiny())
+    assert first["runs_finished"] == 2
+    export_summaries(runs, tmp_path / "slim" / "runs")
     assert not list((tmp_path / "slim").rglob("*.pt"))  # models and captures stay behind
     again = table1(objects=("rubiks",), config=replace(cfg, run_missing=False), out_dir=tmp_path / "slim",
                    base=tiny())

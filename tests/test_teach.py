@@ -28,6 +28,8 @@ from actnerf_lite.teach.student import (
 )
 
 NOTEBOOKS = Path(__file__).resolve().parents[1] / "notebooks"
+#: Where the notebooks keep their run folders, relative to the notebook (``.gitignore`` has them).
+OWN_RUN_FOLDERS = ("runs", "results_fast")
 
 SOLUTION = f'''import numpy as np
 
@@ -207,6 +209,12 @@ def test_student_notebook_fails_only_in_exercises(path, tmp_path):
     and every exercise's check reports NotImplementedError (the stub), nothing else."""
     st = student_notebook(nbformat.read(path, as_version=4), path.name)
     nbformat.write(st, tmp_path / path.name)
+    # The folders the notebooks write their runs to (notebooks 08 and 09, gitignored) are the kit notebooks' own:
+    # the cells before the exercises are the kit's, so nbmake's run of the kit notebook reads these runs back
+    # instead of making them a second time.
+    for name in OWN_RUN_FOLDERS:
+        (NOTEBOOKS / name).mkdir(parents=True, exist_ok=True)
+        (tmp_path / name).symlink_to(NOTEBOOKS / name, target_is_directory=True)
     done = execute(tmp_path / path.name, fast=True, timeout=600)
     assert "teach_stopped" not in done.metadata
     errors = cell_errors(done)
