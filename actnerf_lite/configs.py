@@ -229,6 +229,7 @@ class GSRConfig:
     # pick slanted closings on the box that slip; offered both depths, G_s picks 2.5 cm (benchmarks/gsr_pad_depth.py).
     grasp: GraspConfig = field(default_factory=lambda: GraspConfig(max_checks=40))
     runs_root: str = "runs"  # ``reproduce gsr``: the run folders under it
+    run_missing: bool = True  # False (``--no-run``): measure nothing, tabulate the runs measured so far
 
 
 @dataclass

@@ -33,7 +33,7 @@ import json
 import os
 import sys
 import time
-from dataclasses import asdict, dataclass, replace
+from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Callable
 
@@ -51,7 +51,7 @@ from actnerf_lite.objects import OBJECT_NAMES
 from actnerf_lite.pose_recovery import reacquire
 from actnerf_lite.progress import track
 from actnerf_lite.protocols import LOOSE, TIGHT, write_table
-from actnerf_lite.runfolder import write_json
+from actnerf_lite.runfolder import differing_keys, stored_config, write_json
 
 #: Paper's Table III, (tight %, loose %) per (row, multi-image).
 PAPER_TABLE3: dict[tuple[str, bool], tuple[float, float]] = {
@@ -218,13 +218,11 @@ def _table3_folder(out_dir: str | Path, name: str, cfg: Table3Config) -> Path:
     """The object's folder, made with the configuration of its model and cases; an existing folder
     made with another one is refused (its cases would not be this table's)."""
     folder = Path(out_dir) / TABLE3_RUNS / f"{name}_s{cfg.seed}"
-    made = {k: v for k, v in asdict(cfg).items() if k not in ("n_cases", "use_ray", "address", "run_missing")}
-    made = json.loads(json.dumps({**made, "object": name}))  # as it reads back (tuples become lists)
+    made = {**stored_config(cfg, ("n_cases", "use_ray", "address", "run_missing")), "object": name}
     path = folder / "config.json"
     if path.exists():
-        old = json.loads(path.read_text())
-        if old != made:
-            diff = sorted(k for k in set(old) | set(made) if old.get(k) != made.get(k))
+        diff = differing_keys(json.loads(path.read_text()), made)
+        if diff:
             raise ValueError(f"{folder} was made with another Table III configuration (differs in {', '.join(diff)}):"
                              f" use another --out, or delete that folder to start it again")
     elif cfg.run_missing:

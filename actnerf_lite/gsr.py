@@ -25,6 +25,11 @@ Table III's loose bound, 5 deg / 1 cm, and the grasp failed), "no grasp" (every 
 of the object could be taken). :func:`gsr` writes ``gsr.md`` / ``gsr.csv`` (per run folder and per
 policy, the paper's figures beside) and ``gsr_placements.csv`` (every placement).
 
+Each run's placements are kept as a record, ``OUT/gsr_runs/<run folder>.json`` (with the
+configuration and the SHA-256 of the ``model.pt`` they were made on), written as the run
+finishes: a later call reads back the runs it has, so a stopped measurement resumes and a new run
+adds one record; ``--no-run`` tabulates the records alone (the run folders' models are not needed).
+
 Measured (real mode, defaults, 12 placements per run on two 20-iteration Cheez-It runs of ours
 with the flip, 2 CPU cores at load 4-6, 563 s in all): 22 of 24 lifted and held (91.7 %; the
 paper: 71 %); the pose estimates were within 1.7 deg / 2 mm of the truth every time; both
@@ -33,6 +38,7 @@ axis (theta 0.54 rad, still under the pruning's 0.7) and slips.
 """
 from __future__ import annotations
 
+import hashlib
 import json
 import time
 from collections import Counter
@@ -49,7 +55,7 @@ from actnerf_lite.objects import OBJECT_NAMES
 from actnerf_lite.paper_numbers import PAPER_GSR
 from actnerf_lite.progress import track
 from actnerf_lite.protocols import LOOSE, write_table
-from actnerf_lite.runfolder import RunFolder
+from actnerf_lite.runfolder import RunFolder, differing_keys, stored_config, write_json
 
 #: The failure classes of a placement, in the order they are reported.
 OUTCOMES: tuple[str, ...] = ("ok", "pose", "no grasp", "no plan", "slipped", "dropped", "capture", "other")
@@ -278,67 +284,136 @@ def attempt(wc, model, placement: Placement, config: GSRConfig) -> Attempt:
 
 
 # ------------------------------------------------------------------------------------ the table
-def gsr(run_folders: list[Path], config: GSRConfig | None = None, out_dir: str | Path = ".",
-        progress: bool = True) -> dict:
-    """Grasp success rate of each run folder's final model, aggregated per object and policy;
-    writes ``gsr.md``, ``gsr.csv`` (one row per run folder, then one per object and policy) and
-    ``gsr_placements.csv`` into ``out_dir``. Returns a summary: ``rows``, and ``per_policy``, the
-    % per ``"<object>/<policy>"``."""
+#: Where :func:`gsr` keeps one record per run folder under its output folder.
+GSR_RUNS = "gsr_runs"
+#: GSRConfig fields that do not change a run's measurement.
+_NOT_MADE = ("runs_root", "run_missing")
+
+
+def model_digest(folder: str | Path) -> str:
+    """SHA-256 of a run folder's ``model.pt``: what a stored measurement was made on."""
+    h = hashlib.sha256()
+    with (Path(folder) / "model.pt").open("rb") as fh:
+        for block in iter(lambda: fh.read(1 << 20), b""):
+            h.update(block)
+    return h.hexdigest()
+
+
+def _read_record(path: Path, made: dict) -> dict:
+    """A stored run record, refused when another configuration made it."""
+    rec = json.loads(path.read_text())
+    diff = differing_keys(rec.get("config", {}), made)
+    if diff:
+        raise ValueError(f"{path} was measured with another GSR configuration (differs in {', '.join(diff)}): use "
+                         "another --out, or delete that file to measure the run again")
+    return rec
+
+
+def measure_run(folder: str | Path, config: GSRConfig, out_dir: str | Path = ".", progress: bool = True) -> dict:
+    """The placements of one run folder's final model, as the record ``OUT/gsr_runs/<run>.json``.
+
+    A record made with the same configuration on the same ``model.pt`` (:func:`model_digest`) is
+    read back, not measured again; one on another model (the run was made again) is replaced. The
+    record is written when the run's last placement is done, so a stopped ``reproduce gsr`` keeps
+    every finished run.
+    """
+    folder = Path(folder)
+    path = Path(out_dir) / GSR_RUNS / f"{folder.name}.json"
+    made = stored_config(config, _NOT_MADE)
+    digest = model_digest(folder) if (folder / "model.pt").is_file() else None
+    if path.exists():
+        rec = _read_record(path, made)
+        if rec.get("model_sha256") == digest:
+            return rec
     from actnerf_lite.sim.workcell import Workcell
 
+    model, name, label = load_run(folder)
+    t0 = time.perf_counter()
+    wc = Workcell(name, seed=config.seed, image_size=config.image_size)
+    try:
+        seed = config.seed + 1000 * OBJECT_NAMES.index(name)  # the same placements for every policy
+        tries = [attempt(wc, model, p, config) for p in track(placements(wc.obj, config, seed),
+                                                                desc=f"gsr {folder.name}", enabled=progress)]
+    finally:
+        wc.close()
+    rec = {"run": folder.name, "object": name, "policy": label, "model_sha256": digest, "config": made,
+           "seconds": time.perf_counter() - t0,
+           "placements": [{"placement": i, "face": a.face, "ok": a.ok, "outcome": a.outcome,
+                           "rot_err_deg": a.rot_err_deg, "pos_err_mm": 1000 * a.pos_err_m,
+                           "grasp_score": a.grasp_score, "lift_cm": 100 * a.lift_m, "held_s": a.held_s,
+                           "seconds": a.seconds, "reason": a.reason} for i, a in enumerate(tries)]}
+    path.parent.mkdir(parents=True, exist_ok=True)
+    write_json(path, rec)
+    return rec
+
+
+def _rate_row(run: str, name: str, label: str, tries: list[dict]) -> dict:
+    """One row of the table: the success rate and the failures of ``tries`` (placement records)."""
+    counts = Counter(t["outcome"] for t in tries)
+    return {"run": run, "object": name, "policy": label, "placements": len(tries),
+            "gsr_pct": 100.0 * counts["ok"] / len(tries),
+            **{f"n_{o.replace(' ', '_')}": counts[o] for o in OUTCOMES[1:]},
+            "paper_gsr_pct": PAPER_GSR.get(label, float("nan"))}
+
+
+def tabulate(records: list[dict], config: GSRConfig, out_dir: str | Path = ".") -> dict:
+    """``gsr.md`` / ``gsr.csv`` (a row per run, then one per object and policy) and
+    ``gsr_placements.*`` (every placement) from run records (:func:`measure_run`)."""
+    cfg = config
+    rows, places, per_policy = [], [], {}
+    for rec in records:
+        tries = rec["placements"]
+        rows.append(_rate_row(rec["run"], rec["object"], rec["policy"], tries))
+        places += [{"run": rec["run"], "policy": rec["policy"], **t} for t in tries]
+        per_policy.setdefault((rec["object"], rec["policy"]), []).extend(tries)
+    for (name, label), tries in per_policy.items():  # one row per object and policy: pooling objects would hide them
+        rows.append(_rate_row("all", name, label, tries))
+    seconds = sum(float(rec["seconds"]) for rec in records)
+    note = (f"Grasp success rate (paper V-C, Fig. 7) of the final model of each run: {cfg.n_placements} placements per "
+            f"run (faces {', '.join(cfg.faces) if cfg.faces else 'graspable ones'}, random yaw, offset up to "
+            f"{100 * cfg.offset_m:.0f} cm); pose from {cfg.n_views} segmented captures, known face, yaw prior "
+            f"+-{cfg.yaw_prior_deg:.0f} deg ({cfg.n_hypotheses} hypotheses, {cfg.n_refine} refined); success = "
+            f"lifted and held {cfg.hold_s:.0f} s. Failures: n_pose (estimate beyond 5 deg / 1 cm and the grasp "
+            f"failed), n_no_grasp, n_no_plan, n_slipped, n_dropped. {len(records)} runs, {seconds:.0f} s of "
+            f"measurement in all; one record per run in `{GSR_RUNS}/`.")
+    md, csv_path = write_table(rows, Path(out_dir), "gsr", note)
+    write_table(places, Path(out_dir), "gsr_placements", "Every placement.")
+    return {"table": "gsr", "rows": rows, "seconds": seconds, "markdown": str(md), "csv": str(csv_path),
+            "per_policy": {f"{obj}/{label}": 100.0 * sum(bool(t["ok"]) for t in v) / len(v)
+                           for (obj, label), v in per_policy.items()},
+            "placements_csv": str(Path(out_dir) / "gsr_placements.csv")}
+
+
+def gsr(run_folders: list[Path], config: GSRConfig | None = None, out_dir: str | Path = ".",
+        progress: bool = True) -> dict:
+    """Grasp success rate of each run folder's final model (:func:`measure_run`: runs measured
+    before are read back), aggregated per object and policy (:func:`tabulate`). Returns a
+    summary: ``rows``, and ``per_policy``, the % per ``"<object>/<policy>"``."""
     cfg = config if config is not None else GSRConfig()
     if cfg.n_placements < 1 or cfg.n_views < 1 or cfg.n_hypotheses < 1 or cfg.n_refine < 1:
         raise ValueError("GSRConfig: n_placements, n_views, n_hypotheses and n_refine must be >= 1")
     folders = [Path(f) for f in run_folders]
     if not folders:
         raise ValueError("gsr needs at least one run folder (runs/<object>_<policy>[_flip]_s<seed>/)")
-    t_start = time.perf_counter()
-    rows, places, per_policy = [], [], {}
-    for folder in folders:
-        model, name, label = load_run(folder)
-        wc = Workcell(name, seed=cfg.seed, image_size=cfg.image_size)
-        try:
-            seed = cfg.seed + 1000 * OBJECT_NAMES.index(name)  # the same placements for every policy
-            tries = [attempt(wc, model, p, cfg) for p in track(placements(wc.obj, cfg, seed),
-                                                                desc=f"gsr {folder.name}", enabled=progress)]
-        finally:
-            wc.close()
-        counts = Counter(a.outcome for a in tries)
-        rows.append({"run": folder.name, "object": name, "policy": label, "placements": len(tries),
-                     "gsr_pct": 100.0 * counts["ok"] / len(tries),
-                     **{f"n_{o.replace(' ', '_')}": counts[o] for o in OUTCOMES[1:]},
-                     "paper_gsr_pct": PAPER_GSR.get(label, float("nan"))})
-        places += [{"run": folder.name, "policy": label, "placement": i, "face": a.face, "ok": a.ok,
-                    "outcome": a.outcome, "rot_err_deg": a.rot_err_deg, "pos_err_mm": 1000 * a.pos_err_m,
-                    "grasp_score": a.grasp_score, "lift_cm": 100 * a.lift_m, "held_s": a.held_s,
-                    "seconds": a.seconds, "reason": a.reason} for i, a in enumerate(tries)]
-        per_policy.setdefault((name, label), []).extend(tries)
-    for (name, label), tries in per_policy.items():  # one row per object and policy: pooling objects would hide them
-        counts = Counter(a.outcome for a in tries)
-        rows.append({"run": "all", "object": name, "policy": label, "placements": len(tries),
-                     "gsr_pct": 100.0 * counts["ok"] / len(tries),
-                     **{f"n_{o.replace(' ', '_')}": counts[o] for o in OUTCOMES[1:]},
-                     "paper_gsr_pct": PAPER_GSR.get(label, float("nan"))})
-    seconds = time.perf_counter() - t_start
-    note = (f"Grasp success rate (paper V-C, Fig. 7) of the final model of each run: {cfg.n_placements} placements per "
-            f"run (faces {', '.join(cfg.faces) if cfg.faces else 'graspable ones'}, random yaw, offset up to "
-            f"{100 * cfg.offset_m:.0f} cm); pose from {cfg.n_views} segmented captures, known face, yaw prior "
-            f"+-{cfg.yaw_prior_deg:.0f} deg ({cfg.n_hypotheses} hypotheses, {cfg.n_refine} refined); success = "
-            f"lifted and held {cfg.hold_s:.0f} s. Failures: n_pose (estimate beyond 5 deg / 1 cm and the grasp "
-            f"failed), n_no_grasp, n_no_plan, n_slipped, n_dropped. Total {seconds:.0f} s.")
-    md, csv_path = write_table(rows, Path(out_dir), "gsr", note)
-    write_table(places, Path(out_dir), "gsr_placements", "Every placement.")
-    return {"table": "gsr", "rows": rows, "seconds": seconds, "markdown": str(md), "csv": str(csv_path),
-            "per_policy": {f"{obj}/{label}": 100.0 * sum(a.ok for a in v) / len(v)
-                           for (obj, label), v in per_policy.items()},
-            "placements_csv": str(Path(out_dir) / "gsr_placements.csv")}
+    return tabulate([measure_run(f, cfg, out_dir, progress) for f in folders], cfg, out_dir)
 
 
 def gsr_table(objects: tuple[str, ...] | None = None, config: GSRConfig | None = None, out_dir: str | Path = ".",
               progress: bool = True) -> dict:
-    """``reproduce gsr``: :func:`gsr` on the finished run folders (with ``metrics.json``) under
-    ``config.runs_root``, those of ``objects`` only when given."""
+    """``reproduce gsr``: :func:`gsr` on the finished run folders (with ``metrics.json`` and
+    ``model.pt``) under ``config.runs_root``, those of ``objects`` only when given. With
+    ``config.run_missing`` False (``--no-run``): the table of the runs recorded under
+    ``OUT/gsr_runs`` (those of ``objects``), measuring nothing."""
     cfg = config if config is not None else GSRConfig()
+    if not cfg.run_missing:
+        made = stored_config(cfg, _NOT_MADE)
+        records = [_read_record(p, made) for p in sorted((Path(out_dir) / GSR_RUNS).glob("*.json"))]
+        records = [r for r in records if not objects or r["object"] in objects]
+        if not records:
+            raise FileNotFoundError(f"no GSR record under {(Path(out_dir) / GSR_RUNS).resolve()}"
+                                    f"{' for ' + ', '.join(objects) if objects else ''}: run reproduce gsr without "
+                                    "--no-run first")
+        return tabulate(records, cfg, out_dir)
     root = Path(cfg.runs_root)
     folders = sorted(p.parent for p in root.glob("*/metrics.json") if (p.parent / "model.pt").is_file())
     if objects:

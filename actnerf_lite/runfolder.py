@@ -25,6 +25,7 @@ from __future__ import annotations
 import json
 import os
 import shutil
+from dataclasses import asdict
 from pathlib import Path
 from typing import Any, Iterable
 
@@ -56,6 +57,17 @@ def write_json(path: Path, obj: Any) -> None:
     tmp = path.with_name(path.name + ".tmp")
     tmp.write_text(json.dumps(to_jsonable(obj), indent=2) + "\n")
     os.replace(tmp, path)
+
+
+def stored_config(config: Any, leave_out: Iterable[str] = ()) -> dict:
+    """A dataclass configuration as it reads back from JSON (tuples become lists), without the
+    ``leave_out`` fields (those that do not change what is made: where to, how, how many)."""
+    return json.loads(json.dumps(to_jsonable({k: v for k, v in asdict(config).items() if k not in set(leave_out)})))
+
+
+def differing_keys(old: dict, new: dict) -> list[str]:
+    """The keys whose values differ between two stored configurations, sorted."""
+    return sorted(k for k in set(old) | set(new) if old.get(k) != new.get(k))
 
 
 def read_jsonl(path: Path) -> list[dict]:

@@ -15,7 +15,7 @@ import pytest
 from actnerf_lite.configs import GSRConfig, LoopConfig
 from actnerf_lite.experiments import TABLES
 from actnerf_lite.grasping import best_grasp, gravity_rotation
-from actnerf_lite.gsr import OUTCOMES, graspable_faces, gsr, placements
+from actnerf_lite.gsr import OUTCOMES, graspable_faces, gsr, gsr_table, placements
 from actnerf_lite.objects import load_object
 from actnerf_lite.sim.flip import MIN_GRASP_HEIGHT_M
 from actnerf_lite.sim.workcell import resting_pose
@@ -124,6 +124,54 @@ def test_gsr_runs_the_whole_chain_on_one_placement(run_folder, tmp_path):
     assert again["rows"] == out["rows"]  # seeded: the same placement, the same outcome
     with pytest.raises(FileNotFoundError, match="run folder"):
         fn(objects=("mug",), config=GSRConfig(runs_root=str(run_folder.parent)), out_dir=tmp_path)
+
+
+def test_measured_runs_are_read_back_and_tabulated_without_running(run_folder, tmp_path, monkeypatch, capsys):
+    import shutil
+
+    import torch
+
+    from actnerf_lite import gsr as gsr_module
+    from actnerf_lite.__main__ import main
+    from actnerf_lite.ensemble import NerfEnsemble
+
+    calls = []
+
+    def alternating(wc, model, placement, config):  # the first of each pair is held, the second slips
+        calls.append(placement.face)
+        held = len(calls) % 2 == 1
+        reason, outcome = ("ok", "ok") if held else ("the object slipped while lifting", "slipped")
+        return gsr_module.Attempt(held, reason, outcome, placement.face, rot_err_deg=1.0, pos_err_m=0.001)
+
+    monkeypatch.setattr(gsr_module, "attempt", alternating)
+    cfg = GSRConfig(n_placements=2)
+    first = gsr([run_folder], cfg, tmp_path, progress=False)
+    record = tmp_path / "gsr_runs" / f"{run_folder.name}.json"
+    assert len(calls) == 2 and record.is_file() and first["per_policy"] == {"spam/ours_flip": 50.0}
+    again = gsr([run_folder], cfg, tmp_path, progress=False)  # read back: nothing measured twice
+    assert len(calls) == 2 and again["rows"] == first["rows"]
+    # --no-run: the table from the records alone, without the run folders
+    assert main(["reproduce", "gsr", "--no-run", "--placements", "2", "--out", str(tmp_path), "--json"]) == 0
+    assert json.loads(capsys.readouterr().out)["per_policy"] == first["per_policy"] and len(calls) == 2
+    with pytest.raises(ValueError, match="n_placements"):  # another configuration: refused, naming what differs
+        gsr([run_folder], GSRConfig(n_placements=3), tmp_path, progress=False)
+    with pytest.raises(FileNotFoundError, match="without --no-run"):
+        gsr_table(objects=("mug",), config=GSRConfig(n_placements=2, run_missing=False), out_dir=tmp_path)
+    # the run made again, another model.pt under the same name: measured again
+    remade = tmp_path / "remade" / run_folder.name
+    shutil.copytree(run_folder, remade)
+    model = NerfEnsemble.load(remade / "model.pt")
+    with torch.no_grad():
+        model.field.table[:, 0] += 0.1
+    model.save(remade / "model.pt")
+    gsr([remade], cfg, tmp_path, progress=False)
+    assert len(calls) == 4 and json.loads(record.read_text())["model_sha256"] == gsr_module.model_digest(remade)
+    # a second run of the same policy pools into the policy's row
+    seed1 = tmp_path / "more" / "spam_ours_flip_s1"
+    shutil.copytree(run_folder, seed1)
+    both = gsr([remade, seed1], cfg, tmp_path, progress=False)
+    pooled = [r for r in both["rows"] if r["run"] == "all"]
+    assert len(calls) == 6 and [(r["policy"], r["placements"], r["n_slipped"]) for r in pooled] == [("ours_flip", 4, 2)]
 
 
 def test_each_run_variant_is_its_own_row(tmp_path):

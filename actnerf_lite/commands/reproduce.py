@@ -47,8 +47,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                             "ray://host:10001), or a local Ray with one worker per core when no address is given "
                             "(default: one run, or one table3 case, after another in this process)")
     sweep.add_argument("--no-run", action="store_true",
-                       help="sweeps and table3: run nothing, tabulate what has finished (the runs under OUT/runs, "
-                            "the cases under OUT/table3_runs): a partial table")
+                       help="sweeps, table3 and gsr: run nothing, tabulate what has finished (the runs under OUT/runs, "
+                            "the cases under OUT/table3_runs, the GSR records under OUT/gsr_runs): a partial table")
     t3 = parser.add_argument_group("table3")
     t3.add_argument("--cases", type=int, default=None,
                     help=f"cases per object ({default_text(Table3Config, 'n_cases')})")
