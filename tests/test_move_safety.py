@@ -62,7 +62,10 @@ def test_a_path_into_the_object_is_refused_with_the_reason():
     before = wc.data.qpos.copy()
     path = wc.plan_joint_path("left", q_in)
     assert not path.ok and "object" in path.reason
-    assert not wc.check_path("left", q_in[None]).ok
+    into = wc.check_path("left", q_in[None])
+    assert not into.ok and "where the path ends" in into.reason  # refused at its end, without walking it
+    # from a start inside the margins (an arm the guard stopped) the end is no reason by itself: staying put is allowed
+    assert wc.check_path("left", q_in[None], q_from=q_in).ok
     np.testing.assert_array_equal(wc.data.qpos, before)  # checking moved nothing
     # the same configuration with the object believed elsewhere is clear: the object was the reason
     far = T_obj.copy()

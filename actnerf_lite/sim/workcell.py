@@ -605,7 +605,9 @@ class Workcell:
         moves more than :data:`PATH_STEP_M` between two of them. ``T_obj`` is the object pose, or
         a function of the configuration (an object carried in the hand). A path may start inside
         the margins (an arm that the touch guard stopped) as long as it moves away: its slack must
-        not shrink until it is clear."""
+        not shrink until it is clear. A path from a clear start whose last configuration is inside
+        the margins is refused before the walk (the answer is the same, sooner: most refused flip
+        approaches end inside them)."""
         arm = check_arm(arm)
         T_obj = self._believed_obj if T_obj is None else T_obj
         slack_at = self._slack_fn(arm, T_obj, others, allow, object_margin, env_margin)
@@ -613,7 +615,14 @@ class Workcell:
         q_prev = self._commanded[arm] if q_from is None else np.asarray(q_from, float)
         s_prev, _ = slack_at(q_prev)
         escaping, worst = s_prev < 0, s_prev
-        for q1 in np.atleast_2d(np.asarray(waypoints, float)):
+        way = np.atleast_2d(np.asarray(waypoints, float))
+        if not escaping and len(way):  # a path from a clear start that ends inside the margins fails: say so at once
+            q_last = way[-2] if len(way) > 1 else q_prev
+            s, pair = slack_at(q_last + (way[-1] - q_last) * 1.0)  # the very configuration the walk ends on
+            if s < 0:
+                return Clearance(False, f"collision: {pair} ({-s * 1000:.0f} mm inside the safety margin) where the "
+                                 "path ends", s)
+        for q1 in way:
             n = max(1, int(np.ceil(float(np.abs(q1 - q_prev) @ radii) / PATH_STEP_M)))
             for k in range(1, n + 1):
                 s, pair = slack_at(q_prev + (q1 - q_prev) * (k / n))
