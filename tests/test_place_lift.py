@@ -98,3 +98,19 @@ def test_lift_out_of_reach_or_too_wide_fails_clearly_and_nothing_moves(wc):
     assert "horizontal" in wc.lift(tilted).reason  # meant for the object on its side; it stands upright
     with pytest.raises(ValueError, match="hold_s"):
         wc.lift(hold_s=float("nan"))
+
+
+def test_where_the_touch_guard_is_on_the_plan_keeps_the_arm_beyond_it():
+    """Cheez-It upside down, a grasp a learned model once scored best (grasp success rate, seed 1): its lift
+    plan slid the hand in with link 4 within the guard's 5 mm of the box, and the guard stopped the arm.
+    While the guard is on (sliding in, letting go), only the fingers may come that close in a plan."""
+    w = Workcell("cheezit", seed=0, image_size=16)
+    try:
+        T = resting_pose(w.obj, "upside_down", yaw_deg=350.915, offset_xy=(-0.0037, -0.0112), layout=w.layout)
+        w.place_object(T, set_belief=True)
+        grasp = Grasp(np.array([0.00043, 0.05333, -0.01027]), np.array([1.0, 0.0, 0.0]), 0.0604,
+                      up_obj=np.array([0.0, 0.0, -1.0]))
+        lift = w.lift(grasp, hold_s=0.5)
+        assert lift.ok, lift.reason
+    finally:
+        w.close()

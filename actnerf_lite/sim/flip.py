@@ -43,6 +43,7 @@ from actnerf_lite.sim.arms import (
 )
 from actnerf_lite.sim.scene import DEFAULT_LAYOUT, GRASP_SITE_Z, Layout
 from actnerf_lite.sim.truth import Truth
+from actnerf_lite.sim.workcell import TOUCH_WATCH_M
 
 #: Widths up to this leave the open fingers clear of a curved side while they slide on.
 FREE_WIDTH_M = 0.065
@@ -60,9 +61,13 @@ APPROACH_HEIGHT_M = 0.20
 ROLL_STEPS = 12
 CARRY_SPEED = 0.35  # rad/s peak while holding the object
 #: Clearances of the flip's own stretches near the object: the descent beside it and the rise
-#: after the release keep FLIP_OBJECT_MARGIN_M from it; while the hand slides in, holds and lets
-#: go, only the fingers may touch it. Everything keeps FLIP_ENV_MARGIN_M from the table.
+#: after the release keep FLIP_OBJECT_MARGIN_M from it; while the hand slides in and lets go, only
+#: the fingers may come closer than GUARDED_NEAR_MARGIN_M (the touch guard, on in those stretches,
+#: stops any other part of the arm within TOUCH_WATCH_M of the object; 2 mm more for the servos'
+#: tracking), and while it holds the object (the guard off) only the fingers may touch it.
+#: Everything keeps FLIP_ENV_MARGIN_M from the table.
 FLIP_OBJECT_MARGIN_M = 0.01
+GUARDED_NEAR_MARGIN_M = TOUCH_WATCH_M + 0.002
 FLIP_ENV_MARGIN_M = 0.005
 #: While held, the object may move this much in the hand (m, deg) and still count as held.
 HOLD_DRIFT = (0.01, 10.0)
@@ -404,12 +409,13 @@ class FlipPlanner:
                 return FlipPlan(False, f"{arm}: no clear joint path {what}: {path.reason}", arm)
         grip = self._grip(arm)
         ik = self.ik[arm]
-        near = dict(allow=grip, object_margin=0.0, env_margin=FLIP_ENV_MARGIN_M)
+        held = dict(allow=grip, object_margin=0.0, env_margin=FLIP_ENV_MARGIN_M)
+        near = dict(allow=grip, object_margin=GUARDED_NEAR_MARGIN_M, env_margin=FLIP_ENV_MARGIN_M)
         free = dict(object_margin=FLIP_OBJECT_MARGIN_M, env_margin=FLIP_ENV_MARGIN_M)
         checks = [
             ("descent", descent[1:], descent[0], T_wo, free, 0.0),
             ("insertion", np.vstack([insertion[1:], q_grasp[None]]), insertion[0], T_wo, near, 0.0),
-            ("carry", qf[:i_out], q_grasp, lambda q: ik.fk(q) @ T_go, near,
+            ("carry", qf[:i_out], q_grasp, lambda q: ik.fk(q) @ T_go, held,
              GRASP_SITE_Z + 0.5 * float(np.linalg.norm(wc.obj.extents))),
             ("release", qf[i_out:i_up], qf[i_out - 1], T_int, near, 0.0),
             ("rise", qf[i_up:], qf[i_up - 1], T_int, free, 0.0),
