@@ -43,7 +43,6 @@ from actnerf_lite.sim.arms import (
 )
 from actnerf_lite.sim.scene import DEFAULT_LAYOUT, GRASP_SITE_Z, Layout
 from actnerf_lite.sim.truth import Truth
-from actnerf_lite.sim.workcell import TOUCH_WATCH_M
 
 #: Widths up to this leave the open fingers clear of a curved side while they slide on.
 FREE_WIDTH_M = 0.065
@@ -62,12 +61,12 @@ ROLL_STEPS = 12
 CARRY_SPEED = 0.35  # rad/s peak while holding the object
 #: Clearances of the flip's own stretches near the object: the descent beside it and the rise
 #: after the release keep FLIP_OBJECT_MARGIN_M from it; while the hand slides in and lets go, only
-#: the fingers may come closer than GUARDED_NEAR_MARGIN_M (the touch guard, on in those stretches,
-#: stops any other part of the arm within TOUCH_WATCH_M of the object; 2 mm more for the servos'
-#: tracking), and while it holds the object (the guard off) only the fingers may touch it.
+#: the fingers may come within the touch guard's distance (``Workcell.touch_watch_m``: the guard is
+#: on in those stretches and stops any other part of the arm that close) plus GUARD_TRACKING_M for
+#: the servos' tracking; while it holds the object (the guard off) only the fingers may touch it.
 #: Everything keeps FLIP_ENV_MARGIN_M from the table.
 FLIP_OBJECT_MARGIN_M = 0.01
-GUARDED_NEAR_MARGIN_M = TOUCH_WATCH_M + 0.002
+GUARD_TRACKING_M = 0.002
 FLIP_ENV_MARGIN_M = 0.005
 #: While held, the object may move this much in the hand (m, deg) and still count as held.
 HOLD_DRIFT = (0.01, 10.0)
@@ -410,7 +409,7 @@ class FlipPlanner:
         grip = self._grip(arm)
         ik = self.ik[arm]
         held = dict(allow=grip, object_margin=0.0, env_margin=FLIP_ENV_MARGIN_M)
-        near = dict(allow=grip, object_margin=GUARDED_NEAR_MARGIN_M, env_margin=FLIP_ENV_MARGIN_M)
+        near = dict(allow=grip, object_margin=wc.touch_watch_m + GUARD_TRACKING_M, env_margin=FLIP_ENV_MARGIN_M)
         free = dict(object_margin=FLIP_OBJECT_MARGIN_M, env_margin=FLIP_ENV_MARGIN_M)
         checks = [
             ("descent", descent[1:], descent[0], T_wo, free, 0.0),

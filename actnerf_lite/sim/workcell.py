@@ -240,6 +240,10 @@ class Workcell:
     reached pose itself.
     """
 
+    #: The touch guard stops an arm, other than its fingers, this close to the object (m); planners
+    #: keep clear of it where the guard is on (the flip's insertion and release).
+    touch_watch_m: float = TOUCH_WATCH_M
+
     def __init__(self, object_name: str = "cheezit", seed: int = 0, image_size: int | None = None, obj=None,
                  pose_noise: bool = False, layout: Layout = DEFAULT_LAYOUT, timestep: float = 0.005):
         if obj is None:
