@@ -110,3 +110,79 @@ def test_bad_inputs(run, poses):
     with pytest.raises(ValueError, match="nothing to normalise"):
         unc.normaliser(run.ensemble, Intrinsics(4, 4, 2.0), radius=50.0, n=4)
     assert far.shape == (4, 4, 4)
+
+
+def _two_member_render() -> EnsembleRender:
+    """Two members, one image of two rays (pixels), two samples per ray, every number chosen by hand."""
+    rgb = torch.tensor([[[[[1.0, 0.0, 0.0], [0.2, 0.4, 0.6]]]],   # member 0: ray 0 red, ray 1 grey-blue
+                        [[[[0.0, 0.0, 0.0], [0.2, 0.4, 0.6]]]]])  # member 1: ray 0 black, ray 1 the same
+    depth = torch.tensor([[[[1.0, 2.0]]], [[[3.0, 2.0]]]])
+    weights = torch.tensor([[[[[0.5, 0.4], [0.1, 0.1]]]],   # member 0: ray 0 stops (0.9), ray 1 mostly passes
+                            [[[[0.3, 0.4], [0.1, 0.3]]]]])  # member 1: ray 0 0.7, ray 1 0.4
+    return EnsembleRender(rgb, depth, weights.sum(-1), weights)  # opacity O_k = sum of the weights
+
+
+class _FixedRender:
+    """An ensemble-like object whose every render is the hand-built one (the measures' inputs known)."""
+
+    half_size = 0.05
+
+    def __init__(self, render: EnsembleRender) -> None:
+        self.r, self.asked = render, []
+
+    def render(self, poses, intr, n_samples=None, with_weights=False):
+        self.asked.append(with_weights)
+        return EnsembleRender(self.r.rgb, self.r.depth, self.r.opacity, self.r.weights if with_weights else None)
+
+
+def test_the_masked_measures_by_hand_on_two_members_and_two_rays():
+    r = _two_member_render()
+    everywhere = np.ones((1, 2), bool)
+    # mean opacity over the members: ray 0 (0.9 + 0.7) / 2 = 0.8, ray 1 (0.2 + 0.4) / 2 = 0.3
+    # epistemic (Suenderhauf et al.): 1 - mean_k O_k, the probability that the ray does not terminate
+    epistemic = [1.0 - 0.8, 1.0 - 0.3]
+    np.testing.assert_allclose(unc.pixel_uncertainty(r, "epistemic", everywhere)[0, 0].numpy(), epistemic, atol=1e-6)
+    # eq. (3): mu = (0.5, 0, 0) on ray 0, each member 0.5 away in red: (0.25 + 0.25) / 2; ray 1: members agree
+    rgb_var = [0.25, 0.0]
+    np.testing.assert_allclose(unc.pixel_uncertainty(r, "rgb")[0, 0].numpy(), rgb_var, atol=1e-6)
+    total = [rgb_var[0] + epistemic[0], rgb_var[1] + epistemic[1]]  # "total" = "rgb" + "epistemic"
+    np.testing.assert_allclose(unc.pixel_uncertainty(r, "total", everywhere)[0, 0].numpy(), total, atol=1e-6)
+    # depth: the (population) variance over the members, ((1 - 2)^2 + (3 - 2)^2) / 2 = 1 and 0; never masked
+    np.testing.assert_allclose(unc.pixel_uncertainty(r, "depth")[0, 0].numpy(), [1.0, 0.0], atol=1e-6)
+    # entropy (Lee et al.) of the ensemble-mean ray's termination: ray 0 weights (0.4, 0.4), miss 0.2;
+    # ray 1 weights (0.1, 0.2), miss 0.7
+    ent = [-(2 * 0.4 * np.log(0.4) + 0.2 * np.log(0.2)), -(0.1 * np.log(0.1) + 0.2 * np.log(0.2) + 0.7 * np.log(0.7))]
+    np.testing.assert_allclose(unc.pixel_uncertainty(r, "entropy", everywhere)[0, 0].numpy(), ent, rtol=1e-5)
+    # without a mask, the model's own one: mean opacity > 0.5, so ray 0 only (0.8 in, 0.3 out)
+    for measure, full in (("epistemic", epistemic), ("total", total), ("entropy", ent)):
+        np.testing.assert_allclose(unc.pixel_uncertainty(r, measure)[0, 0].numpy(), [full[0], 0.0], rtol=1e-5)
+    # the caller's mask wins over the model's: ray 1 only
+    only_1 = np.array([[False, True]])
+    np.testing.assert_allclose(unc.pixel_uncertainty(r, "epistemic", only_1)[0, 0].numpy(), [0.0, 0.7], atol=1e-6)
+
+
+def test_entropy_is_of_the_mean_ray_not_the_mean_of_the_members_entropies():
+    # two confident members that disagree: member 0 stops at sample 0, member 1 at sample 1.
+    # Each member's own entropy is 0; the mean ray's termination is 1/2, 1/2, miss 0: entropy ln 2.
+    weights = torch.tensor([[[[[1.0, 0.0]]]], [[[[0.0, 1.0]]]]])
+    r = EnsembleRender(torch.zeros(2, 1, 1, 1, 3), torch.zeros(2, 1, 1, 1), weights.sum(-1), weights)
+    assert float(unc.pixel_uncertainty(r, "entropy")[0, 0, 0]) == pytest.approx(np.log(2.0), rel=1e-5)
+    # epistemic: both rays terminate, nothing is unknown
+    assert float(unc.pixel_uncertainty(r, "epistemic")[0, 0, 0]) == pytest.approx(0.0, abs=1e-7)
+
+
+def test_pose_scores_of_every_measure_are_the_hand_computed_sums_over_the_rays():
+    fixed = _FixedRender(_two_member_render())
+    intr = Intrinsics(2, 1, 45.0)
+    pose = unc.sphere_poses(1, 0.3, seed=None)
+    everywhere = np.ones((1, 1, 2), bool)
+    expected = {"rgb": 0.25, "depth": 1.0, "epistemic": 0.2 + 0.7, "total": 0.45 + 0.7,
+                "entropy": -(2 * 0.4 * np.log(0.4) + 0.2 * np.log(0.2))
+                - (0.1 * np.log(0.1) + 0.2 * np.log(0.2) + 0.7 * np.log(0.7))}
+    for measure, score in expected.items():
+        res = unc.pose_uncertainty(fixed, pose, intr, measure, mask=everywhere)
+        assert res.scores.shape == (1,) and res.scores[0] == pytest.approx(score, rel=1e-5), measure
+        assert fixed.asked[-1] == (measure == "entropy")  # only entropy asks for the ray weights
+    # the model's own mask (ray 0 only) for the masked measures; rgb and depth are never masked
+    assert unc.pose_uncertainty(fixed, pose, intr, "epistemic").scores[0] == pytest.approx(0.2, rel=1e-5)
+    assert unc.pose_uncertainty(fixed, pose, intr, "depth").scores[0] == pytest.approx(1.0, rel=1e-5)
