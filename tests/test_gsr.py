@@ -6,7 +6,7 @@ from __future__ import annotations
 
 import csv
 import json
-from dataclasses import asdict
+from dataclasses import asdict, replace
 from pathlib import Path
 
 import numpy as np
@@ -17,6 +17,7 @@ from actnerf_lite.experiments import TABLES
 from actnerf_lite.grasping import best_grasp, gravity_rotation
 from actnerf_lite.gsr import OUTCOMES, graspable_faces, gsr, gsr_table, placements
 from actnerf_lite.objects import load_object
+from actnerf_lite.protocols import LOOSE
 from actnerf_lite.sim.flip import MIN_GRASP_HEIGHT_M
 from actnerf_lite.sim.workcell import resting_pose
 
@@ -98,32 +99,58 @@ def test_placements_cycle_through_the_faces_the_gripper_can_span():
 
 
 def test_gsr_runs_the_whole_chain_on_one_placement(run_folder, tmp_path):
-    cfg = GSRConfig(n_placements=1, faces=("side_+x",), n_hypotheses=3, n_refine=1)
+    # Spam lying on a y face is 10.2 x 8.3 cm across, wider than the 8 cm hand (graspable_faces leaves
+    # it out): the chain must stop before any lift, with every candidate pruned ("no grasp") or, where
+    # the model's width lets one through, none of them executable ("no plan"; 2 of 6 seeded placements)
+    cfg = GSRConfig(n_placements=1, faces=("side_-y",), n_hypotheses=3, n_refine=1)
+    assert "side_-y" not in graspable_faces(load_object("spam"))
     out = gsr([run_folder], cfg, tmp_path, progress=False)
     with open(out["placements_csv"]) as fh:
         (place,) = list(csv.DictReader(fh))
-    assert place["face"] == "side_+x" and place["outcome"] in OUTCOMES and place["reason"]
-    assert (place["ok"] == "True") == (place["outcome"] == "ok") == (place["reason"] == "ok")
-    assert np.isfinite(float(place["rot_err_deg"])) and np.isfinite(float(place["pos_err_mm"]))
-    if place["ok"] == "True":  # lifted and held, on the simulator's truth
-        assert float(place["lift_cm"]) > 7.0 and float(place["held_s"]) == pytest.approx(2.0)
-    elif place["outcome"] == "slipped":  # (this small fast-mode model's grasp slips: its width is off)
-        assert float(place["lift_cm"]) < 7.0 and float(place["held_s"]) == 0.0
+    assert place["face"] == "side_-y" and place["outcome"] in OUTCOMES
+    assert place["ok"] == "False" and place["outcome"] in ("no grasp", "no plan"), place
+    assert place["reason"].startswith({"no grasp": "no grasp passes the pruning",
+                                       "no plan": "no collision-free plan"}[place["outcome"]]), place["reason"]
+    assert float(place["lift_cm"]) == 0.0 and float(place["held_s"]) == 0.0  # nothing was lifted
+    assert float(place["rot_err_deg"]) < LOOSE[0] and float(place["pos_err_mm"]) < 1000 * LOOSE[1]  # not "pose"
     run_row, policy_row = out["rows"]
     assert run_row["run"] == "spam_ours_flip_s0" and policy_row["run"] == "all"
     assert run_row["policy"] == policy_row["policy"] == "ours_flip" and run_row["paper_gsr_pct"] == 71.0
     assert policy_row["object"] == "spam"  # per object and policy, never pooled over objects
-    assert run_row["gsr_pct"] == (100.0 if place["ok"] == "True" else 0.0) == out["per_policy"]["spam/ours_flip"]
+    assert run_row["gsr_pct"] == 0.0 == out["per_policy"]["spam/ours_flip"]
+    assert run_row["n_no_grasp"] + run_row["n_no_plan"] == 1
     assert "gsr_pct" in (tmp_path / "gsr.md").read_text() and (tmp_path / "gsr.csv").is_file()
     # the registry's entry finds the same folder under runs_root
     fn, config_cls = TABLES["gsr"]
     assert config_cls is GSRConfig
-    again = fn(objects=("spam",), config=GSRConfig(n_placements=1, faces=("side_+x",), n_hypotheses=3, n_refine=1,
+    again = fn(objects=("spam",), config=GSRConfig(n_placements=1, faces=("side_-y",), n_hypotheses=3, n_refine=1,
                                                     runs_root=str(run_folder.parent)), out_dir=tmp_path / "again",
                progress=False)
     assert again["rows"] == out["rows"]  # seeded: the same placement, the same outcome
     with pytest.raises(FileNotFoundError, match="run folder"):
         fn(objects=("mug",), config=GSRConfig(runs_root=str(run_folder.parent)), out_dir=tmp_path)
+
+
+def test_a_graspable_placement_is_estimated_grasped_lifted_and_held(spam_run):
+    """The chain on a placement the hand can take (upside down: 5.1 cm across): lifted and held on
+    the simulator's truth (every one of 6 seeded upright / upside-down placements of this model is)."""
+    from actnerf_lite.gsr import attempt
+    from actnerf_lite.objects import OBJECT_NAMES
+    from actnerf_lite.sim.flip import LIFT_M
+    from actnerf_lite.sim.workcell import Workcell
+
+    cfg = GSRConfig(n_hypotheses=3, n_refine=1)
+    place = placements(spam_run.obj, replace(cfg, n_placements=2), seed=1000 * OBJECT_NAMES.index("spam"))[1]
+    assert place.face == "upside_down" and place.face in graspable_faces(spam_run.obj)
+    wc = Workcell("spam", seed=cfg.seed, image_size=cfg.image_size)
+    try:
+        tried = attempt(wc, spam_run.ensemble, place, cfg)
+    finally:
+        wc.close()
+    assert tried.ok and tried.outcome == "ok" and tried.reason == "ok", tried
+    assert tried.rot_err_deg < LOOSE[0] and tried.pos_err_m < LOOSE[1]  # the estimate it grasped through
+    assert np.isfinite(tried.grasp_score)  # a grasp was picked on the model ...
+    assert tried.lift_m >= 0.5 * LIFT_M and tried.held_s == pytest.approx(cfg.hold_s)  # ... and executed
 
 
 def test_measured_runs_are_read_back_and_tabulated_without_running(run_folder, tmp_path, monkeypatch, capsys):
