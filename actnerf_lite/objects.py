@@ -567,9 +567,10 @@ def missing_textures(path: Path) -> list[Path]:
         return []
     missing = []
     for line in path.read_text(errors="ignore").splitlines():
-        if not line.startswith("mtllib"):
+        words = line.split(None, 1)
+        if len(words) < 2 or words[0] != "mtllib":
             continue
-        mtl = path.parent / line.split(None, 1)[1].strip()
+        mtl = path.parent / words[1].strip()
         if not mtl.is_file():
             missing.append(mtl)
             continue
@@ -580,46 +581,106 @@ def missing_textures(path: Path) -> list[Path]:
     return missing
 
 
-def _load_user_mesh(path: Path) -> ObjectModel:
-    """A user's OBJ (or any format trimesh reads), recentred on its bounding box, units kept."""
-    for file in missing_textures(path):
-        warnings.warn(f"{path} names {file.name}, which is not in {file.parent}: the object will be rendered "
-                      "in one flat colour. Put the file next to the OBJ (or fix its name in the .mtl).",
-                      UserWarning, stacklevel=3)
-    mesh = trimesh.load(path, force="mesh", process=False)
-    if len(mesh.faces) == 0:
-        raise ValueError(f"{path} holds no triangles")
+#: The ``up_axis`` values :func:`load_object` understands: the file's up direction.
+UP_AXES: tuple[str, ...] = ("z", "y")
+
+
+def _accepted() -> str:
+    """What ``--object`` accepts, in words (the end of every error about a bad object)."""
+    return (f"the kit accepts one of {', '.join(OBJECT_NAMES)} or a textured .obj "
+            "(its .mtl and texture image next to it)")
+
+
+def _rejected(path: Path, why: str) -> ValueError:
+    return ValueError(f"{path} {why}: {_accepted()}")
+
+
+def _load_user_mesh(path: Path, up_axis: str = "z") -> ObjectModel:
+    """A user's textured OBJ (or another textured mesh trimesh reads), turned z-up when it was
+    made y-up (``up_axis="y"``: x stays, y becomes z), recentred on its bounding box, units kept.
+
+    Raises:
+        ValueError: the file is no mesh trimesh reads, holds no triangles, or has no texture (one
+            line that names the file and says what the kit accepts).
+    """
+    if path.stat().st_size == 0:
+        raise _rejected(path, "is empty")
+    missing = missing_textures(path)
+    if missing:
+        raise _rejected(path, f"names {missing[0].name}, which is not in {missing[0].parent} (put the file "
+                              "next to the OBJ or fix its name in the .mtl)")
+    try:
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            mesh = trimesh.load(path, force="mesh", process=False)
+    except Exception as exc:  # noqa: BLE001 - trimesh raises anything for a file it cannot read
+        raise _rejected(path, "is not a mesh file this kit can read") from exc
+    faces = getattr(mesh, "faces", None)
+    if faces is None or len(faces) == 0:
+        raise _rejected(path, "holds no triangles")
     visual = mesh.visual
     image = getattr(getattr(visual, "material", None), "image", None)
-    if isinstance(visual, trimesh.visual.TextureVisuals) and image is not None and visual.uv is not None:
-        texture = np.asarray(image.convert("RGB"))
-        uv = np.asarray(visual.uv, float)
-    else:  # no texture: a flat atlas of the mesh's main colour
-        colour = np.asarray(visual.main_color[:3] if hasattr(visual, "main_color") else (180, 180, 180), np.uint8)
-        texture = np.broadcast_to(colour, (4, 4, 3)).copy()
-        uv = np.full((len(mesh.vertices), 2), 0.5)
+    if not (isinstance(visual, trimesh.visual.TextureVisuals) and image is not None and visual.uv is not None
+            and len(visual.uv) == len(mesh.vertices)):
+        raise _rejected(path, "has no texture (no texture image with texture coordinates)")
+    texture = np.asarray(image.convert("RGB"))
+    uv = np.asarray(visual.uv, float)
     v = np.asarray(mesh.vertices, float)
+    if up_axis == "y":  # a quarter turn about x: (x, y, z) -> (x, -z, y)
+        v = np.stack([v[:, 0], -v[:, 2], v[:, 1]], axis=1)
     v = v - (v.min(0) + v.max(0)) / 2
-    hull = trimesh.Trimesh(v, np.asarray(mesh.faces)).convex_hull
-    mass = max(USER_MESH_DENSITY * float(hull.volume), 1e-3)
-    return _make_model(path.stem, v, np.asarray(mesh.faces), uv, texture, mass, [CollisionPrimitive("hull", ())])
+    return _make_model(path.stem, v, np.asarray(mesh.faces), uv, texture, _hull_mass(v, np.asarray(mesh.faces)),
+                       [CollisionPrimitive("hull", ())])
 
 
-def load_object(name_or_path: str | Path, size: float | None = None) -> ObjectModel:
+def _hull_mass(v: np.ndarray, f: np.ndarray) -> float:
+    """The mass of a user mesh: :data:`USER_MESH_DENSITY` times its convex hull's volume (>= 1 g)."""
+    return max(USER_MESH_DENSITY * float(trimesh.Trimesh(v, f).convex_hull.volume), 1e-3)
+
+
+#: Largest extents (m) the workcell and its cameras are made for: a mesh file that is not within
+#: them in its own units was most likely written in other units (centimetres, millimetres).
+PLAUSIBLE_SIZE_M: tuple[float, float] = (0.01, 0.5)
+
+
+def check_mesh_units(name_or_path: str | Path, up_axis: str = "z") -> None:
+    """For a mesh file read in its own units: a ValueError (one line, asking for ``--size``)
+    when its largest extent is not within :data:`PLAUSIBLE_SIZE_M`, or when it is no textured
+    mesh. Named objects pass. The command line's check before it builds anything."""
+    if str(name_or_path) in _BUILDERS:
+        return
+    extent = float(load_object(name_or_path, None, up_axis).extents.max())
+    lo, hi = PLAUSIBLE_SIZE_M
+    if not lo <= extent <= hi:
+        raise ValueError(f"{name_or_path} is {extent:.3g} m across in its own units, outside the {lo:g}-{hi:g} m "
+                         "the workcell is made for: give --size (its largest extent in metres, e.g. --size 0.15), "
+                         "and --up-axis y if it was exported y-up")
+
+
+def load_object(name_or_path: str | Path, size: float | None = None, up_axis: str = "z") -> ObjectModel:
     """Load a benchmark object by name, or a user's textured mesh file by path.
 
     Args:
         name_or_path: one of :data:`OBJECT_NAMES`, or a path to an ``.obj`` (with its ``.mtl`` and
             texture image next to it).
         size: if given, rescale uniformly so that the largest extent is ``size`` metres. Default:
-            the real size for a named object, the file's own units for a path.
+            the real size for a named object, the file's own units for a path. A user mesh's mass
+            follows its final size (:data:`USER_MESH_DENSITY`); a named object keeps its real mass.
+        up_axis: the file's up direction, one of :data:`UP_AXES`: ``"y"`` (the usual export of
+            modelling tools) turns the mesh z-up before the scaling (x stays, y becomes z). Named
+            objects are z-up already.
     Raises:
-        ValueError: unknown name, or ``size`` not a positive finite number.
+        ValueError: unknown name, a file that is no textured mesh, ``size`` not a positive finite
+            number, or a bad ``up_axis``.
         FileNotFoundError: the path does not exist.
     """
     _check_size(size)
+    if up_axis not in UP_AXES:
+        raise ValueError(f"up axis must be one of {', '.join(UP_AXES)} (the file's up direction), got {up_axis!r}")
     key = str(name_or_path)
     if key in _BUILDERS:
+        if up_axis != "z":
+            raise ValueError(f"{key} is a named object, z-up already: the up axis applies to a mesh file")
         obj = _built(key)
     else:
         path = Path(key).expanduser()
@@ -627,11 +688,16 @@ def load_object(name_or_path: str | Path, size: float | None = None) -> ObjectMo
         if not looks_like_path:
             raise ValueError(f"unknown object {key!r}: valid names are {', '.join(OBJECT_NAMES)}; "
                              "a path to an .obj file (with its texture) also works")
+        if path.is_dir():
+            raise _rejected(path, "is a folder")
         if not path.is_file():
             raise FileNotFoundError(f"object mesh file not found: {path}")
-        obj = _load_user_mesh(path)
+        obj = _load_user_mesh(path, up_axis)
     s = 1.0 if size is None else float(size) / float(obj.extents.max())
-    return _copy_scaled(obj, s)
+    scaled = _copy_scaled(obj, s)
+    if key not in _BUILDERS:
+        scaled.mass = _hull_mass(scaled.mesh.vertices, scaled.mesh.faces)
+    return scaled
 
 
 # ----------------------------------------------------------------------------------------------

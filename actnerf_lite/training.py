@@ -54,16 +54,17 @@ def fit_object(
     n_validation: int | None = None,
     config: FitConfig | None = None,
     progress: bool = True,
+    up_axis: str = "z",
 ) -> FitRun:
     """Render training views of ``obj`` (``view_set``: "top", "hemisphere" or "sphere"), fit an
     ensemble on them, and render the validation set.
 
     Defaults (real / fast mode): 30 / 12 views at 64 / 32 px, ``config.steps`` training steps
     (``FitConfig``: 400 / 60; ``seconds`` stops earlier on the clock, for benchmarks), 64 / 32
-    validation views.
+    validation views. A name or path is loaded with ``size`` and ``up_axis`` (:func:`load_object`).
     """
     if isinstance(obj, str):
-        obj = load_object(obj, size)
+        obj = load_object(obj, size, up_axis)
     config = config if config is not None else FitConfig()
     intr = default_intrinsics(image_size)
     n_views = n_views if n_views is not None else fast_or(30, 12)

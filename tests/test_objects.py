@@ -14,7 +14,9 @@ from actnerf_lite.objects import (
     FLAT_AMBIENT,
     OBJECT_EMISSION,
     OBJECT_NAMES,
+    USER_MESH_DENSITY,
     add_object_to_spec,
+    check_mesh_units,
     configure_flat_lighting,
     load_object,
     mujoco,
@@ -130,12 +132,11 @@ def test_rescale_named_object():
     np.testing.assert_allclose(obj.extents / obj.extents.max(), np.array(STATED["cheezit"]) / 0.21, atol=1e-6)
 
 
-def test_a_missing_texture_is_named_in_a_warning(tmp_path):
+def test_a_missing_texture_is_named_in_the_error(tmp_path):
     path = load_object("spam").export(tmp_path / "spam")
     (path.parent / "texture.png").unlink()
-    with pytest.warns(UserWarning, match="names texture.png, which is not in"):
-        user = load_object(str(path))
-    assert np.ptp(user.texture.reshape(-1, 3), axis=0).max() == 0  # rendered in one flat colour
+    with pytest.raises(ValueError, match="names texture.png, which is not in .*the kit accepts"):
+        load_object(str(path))
     with warnings.catch_warnings():
         warnings.simplefilter("error")  # a complete export loads without a warning
         load_object(str(load_object("spam").export(tmp_path / "ok")))
@@ -155,6 +156,73 @@ def test_user_obj_round_trip(tmp_path):
     assert user.collision[0].type == "hull" and user.mass > 0
     with GroundTruthRenderer(user, INTR) as gt:  # a user mesh renders like a built-in one
         assert gt.render(look_at(np.array([0.0, -0.5, 0.1]))).mask.any()
+
+
+def yup_centimetre_box(folder) -> tuple:
+    """A textured box exported by trimesh as a modelling tool would: y-up, in centimetres, off the
+    origin (4 cm wide in x, 10 cm tall in y, 6 cm deep in z). Returns (OBJ path, its vertices)."""
+    import trimesh
+    from PIL import Image
+
+    box = trimesh.creation.box(extents=(4.0, 10.0, 6.0))
+    v = box.vertices[box.faces].reshape(-1, 3) + np.array([1.0, 20.0, -3.0])
+    mesh = trimesh.Trimesh(v, np.arange(len(v)).reshape(-1, 3), process=False)
+    rng = np.random.default_rng(0)
+    image = Image.fromarray(rng.integers(0, 256, (16, 16, 3), dtype=np.uint8))
+    mesh.visual = trimesh.visual.TextureVisuals(uv=rng.uniform(0, 1, (len(v), 2)), image=image)
+    folder.mkdir(parents=True, exist_ok=True)
+    mesh.export(folder / "box.obj")
+    assert {p.suffix for p in folder.iterdir()} == {".obj", ".mtl", ".png"}
+    return folder / "box.obj", v
+
+
+def test_a_y_up_centimetre_mesh_is_turned_z_up_and_scaled(tmp_path):
+    path, v = yup_centimetre_box(tmp_path / "box")
+    obj = load_object(path, size=0.15, up_axis="y")
+    np.testing.assert_allclose(obj.extents, [0.06, 0.09, 0.15], atol=1e-9)  # the former y (10 cm) is now z
+    centred = v - (v.min(0) + v.max(0)) / 2
+    quarter_turn = np.array([[1.0, 0, 0], [0, 0, -1], [0, 1, 0]])  # x stays, y becomes z, z becomes -y
+    np.testing.assert_allclose(obj.mesh.vertices, centred @ quarter_turn.T * 0.15 / 10.0, atol=1e-9)
+    assert np.linalg.det(quarter_turn) == 1.0  # a rotation, not a mirror: the texture is not flipped
+    assert obj.texture.shape == (16, 16, 3) and obj.uv.shape == (len(v), 2)
+    assert obj.mass == pytest.approx(USER_MESH_DENSITY * 0.06 * 0.09 * 0.15)  # the mass of the final size
+    as_is = load_object(path, size=0.15)  # z-up as written: the 10 cm side stays y
+    np.testing.assert_allclose(as_is.extents, [0.06, 0.15, 0.09], atol=1e-9)
+    with pytest.raises(ValueError, match=r" is 10 m across in its own units.*--size.*--up-axis y"):
+        check_mesh_units(path, "y")  # read in metres, the centimetre file is a 10 m object
+    check_mesh_units("cheezit")
+
+
+@pytest.mark.parametrize("up_axis", ["x", "Y", ""])
+def test_bad_up_axis(tmp_path, up_axis):
+    with pytest.raises(ValueError, match="up axis must be one of z, y"):
+        load_object(yup_centimetre_box(tmp_path)[0], up_axis=up_axis)
+
+
+def test_a_named_object_is_z_up_already():
+    with pytest.raises(ValueError, match="named object, z-up already"):
+        load_object("mug", up_axis="y")
+
+
+BAD_FILES = {
+    "empty.obj": (b"", "is empty"),
+    "notes.obj": (b"hello, not a mesh\n", "holds no triangles"),
+    "passwd": (b"root:x:0:0:root:/root:/bin/bash\n", "is not a mesh file this kit can read"),
+    "noise.ply": (bytes(range(256)) * 4, "is not a mesh file this kit can read"),
+    "plain.obj": (b"v 0 0 0\nv 1 0 0\nv 0 1 0\nv 0 0 1\nf 1 2 3\nf 1 2 4\nf 1 3 4\nf 2 3 4\n", "has no texture"),
+}
+
+
+@pytest.mark.parametrize("name", sorted(BAD_FILES))
+def test_a_file_that_is_no_textured_mesh_gets_one_clear_line(tmp_path, name):
+    data, why = BAD_FILES[name]
+    (tmp_path / name).write_bytes(data)
+    with pytest.raises(ValueError) as e:
+        load_object(tmp_path / name)
+    msg = str(e.value)
+    assert msg.startswith(f"{tmp_path / name} {why}") and "\n" not in msg
+    assert msg.endswith("the kit accepts one of basket, cheezit, mug, rubiks, spam or a textured .obj "
+                        "(its .mtl and texture image next to it)")
 
 
 def test_add_object_to_spec_body_mass_and_flat_material():

@@ -20,7 +20,11 @@ FAR_DEG = 40.0
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--object", default="cheezit", help="a benchmark object name or a path to a textured .obj")
-    p.add_argument("--size", type=float, default=None, help="rescale so the largest extent is this many metres")
+    p.add_argument("--size", type=float, default=None, metavar="M",
+                   help="rescale the object so that its largest extent is M metres (default: its real size; "
+                        "a mesh file's own units are read as metres)")
+    p.add_argument("--up-axis", default="z", choices=["z", "y"],
+                   help="the mesh file's up direction; y (the usual export) is turned z-up (default z)")
     p.add_argument("--views", type=int, default=None, help="training views (default 30, fast 12)")
     p.add_argument("--view-set", default="hemisphere", choices=["top", "hemisphere", "sphere"],
                    help="where the training cameras are")
@@ -38,6 +42,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
 def run(args: argparse.Namespace) -> dict:
     from actnerf_lite.metrics import density_mesh, evaluate_psnr, fscore
+    from actnerf_lite.objects import check_mesh_units
     from actnerf_lite.training import fit_object, nearest_view_angle_deg
 
     if args.members < 1:
@@ -47,10 +52,12 @@ def run(args: argparse.Namespace) -> dict:
     if args.seconds is not None and not args.seconds > 0:
         raise ValueError("--seconds must be positive")
     steps = args.steps if args.steps is not None else FitConfig().steps
+    if args.size is None:
+        check_mesh_units(args.object, args.up_axis)
     t0 = time.perf_counter()
     fit = fit_object(args.object, view_set=args.view_set, n_views=args.views, image_size=args.image_size,
                      members=args.members, steps=steps, seconds=args.seconds, seed=args.seed, size=args.size,
-                     progress=not args.json)
+                     up_axis=args.up_axis, progress=not args.json)
     t_fit = fit.report.seconds
     t1 = time.perf_counter()
     quality = evaluate_psnr(fit.ensemble, fit.validation)

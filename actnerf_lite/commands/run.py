@@ -16,6 +16,11 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     d = _DEFAULTS
     p.add_argument("--object", default=d.object,
                    help=f"basket, cheezit, mug, rubiks, spam or a textured .obj (default {d.object})")
+    p.add_argument("--size", type=float, default=d.object_size, metavar="M",
+                   help="rescale the object so that its largest extent is M metres (default: its real size; "
+                        "a mesh file's own units are read as metres)")
+    p.add_argument("--up-axis", default=d.up_axis, choices=["z", "y"],
+                   help=f"the mesh file's up direction; y (the usual export) is turned z-up (default {d.up_axis})")
     p.add_argument("--policy", default=d.policy, choices=POLICY_NAMES,
                    help=f"how the next view is chosen (default {d.policy})")
     p.add_argument("--flip", action=argparse.BooleanOptionalAction, default=d.flip,
@@ -52,11 +57,14 @@ def run(args: argparse.Namespace) -> dict:
     from dataclasses import replace
 
     from actnerf_lite.loop import ActiveLearningLoop, default_run_dir, describe
+    from actnerf_lite.objects import check_mesh_units
     from actnerf_lite.progress import progress
 
-    cfg = replace(_DEFAULTS, object=args.object, policy=args.policy, flip=args.flip, iterations=args.iterations,
-                  seed=args.seed, budget=args.budget, masks=args.masks, measure=args.measure,
-                  steps_per_iteration=args.steps_per_iteration, oracle_pose=args.oracle_pose,
+    if not args.resume and args.size is None:
+        check_mesh_units(args.object, args.up_axis)
+    cfg = replace(_DEFAULTS, object=args.object, object_size=args.size, up_axis=args.up_axis, policy=args.policy,
+                  flip=args.flip, iterations=args.iterations, seed=args.seed, budget=args.budget, masks=args.masks,
+                  measure=args.measure, steps_per_iteration=args.steps_per_iteration, oracle_pose=args.oracle_pose,
                   refine_pose=args.refine_pose, min_views_before_flip=args.min_views_before_flip)
     out = args.out or default_run_dir(cfg)
     terminal = sys.stderr.isatty() and not args.json
