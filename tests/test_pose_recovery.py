@@ -14,7 +14,7 @@ from actnerf_lite.cameras import Intrinsics
 from actnerf_lite.configs import RecoveryConfig
 from actnerf_lite.experiments import LOOSE, TIGHT, render_captures
 from actnerf_lite.geometry import recovery_cameras
-from actnerf_lite.pose_recovery import PoseLoss, pose_from_x, prepare_captures, reacquire, x_from_pose
+from actnerf_lite.pose_recovery import PoseLoss, pose_from_x, pose_loss, prepare_captures, reacquire, x_from_pose
 from actnerf_lite.views import GroundTruthRenderer
 
 AXIS = np.array([0.2, 0.3, 1.0]) / np.linalg.norm([0.2, 0.3, 1.0])
@@ -77,6 +77,35 @@ def test_adam_lowers_the_pose_error_from_a_perturbed_start(problem):
     assert [r.optimiser for r in rec.runs] == ["adam"] and rec.runs[0].n_evals == RecoveryConfig().adam_steps
     rot, trans = geo.pose_error(rec.T_world_obj, T_true)
     assert rot < 0.5 * start[0] and trans < 0.5 * start[1], (start, rot, trans)
+
+
+def test_the_polish_lowers_the_loss_and_moves_toward_the_truth_from_an_improvable_start(problem):
+    """The gradient polish on its own: a 1-step Adam run returns its start unchanged (it keeps the
+    best pose it evaluated, and evaluates only the start), so the polish refines exactly that start.
+    From 4 deg / 5 mm off the truth (beyond the tight bound) it must close most of the referee
+    loss's gap to the truth's loss, and its correction must point from the start to the truth."""
+    run, intr, _, T_true, caps = problem
+    T_start = turned(T_true, -4.0, [-0.003, 0.004, 0.001])
+    start_rot, start_trans = geo.pose_error(T_start, T_true)
+    assert start_rot > TIGHT[0] and start_trans > TIGHT[1]
+    cfg = RecoveryConfig(optimisers=("adam",), adam_steps=1)
+    rec = reacquire(run.ensemble, caps, intr, T_start, cfg)
+    start, polish = rec.runs
+    assert (start.optimiser, polish.optimiser) == ("adam", "polish") and polish.n_evals == cfg.polish_steps
+    np.testing.assert_allclose(start.T_world_obj, T_start, atol=1e-9)  # the polish's start: unimproved
+    # the same referee pixels score both (and the truth): a decrease of most of the gap, far above noise
+    truth_loss = pose_loss(run.ensemble, caps, intr, T_true, cfg) * rec.n_images
+    assert truth_loss < start.loss
+    assert polish.loss < start.loss - 0.5 * (start.loss - truth_loss), (start.loss, polish.loss, truth_loss)
+    assert polish.loss < 0.8 * start.loss and rec.T_world_obj is polish.T_world_obj
+    # the correction (the polish's pose relative to its start) points at the truth and closes most of it
+    moved, wanted = x_from_pose(polish.T_world_obj, T_start), x_from_pose(T_true, T_start)
+    for part in (slice(0, 3), slice(3, 6)):  # translation, then rotation
+        cos = moved[part] @ wanted[part] / (np.linalg.norm(moved[part]) * np.linalg.norm(wanted[part]))
+        assert cos > 0.9, (part, moved, wanted)
+    assert np.linalg.norm(moved - wanted) < 0.5 * np.linalg.norm(wanted), (moved, wanted)
+    rot, trans = geo.pose_error(polish.T_world_obj, T_true)
+    assert rot < TIGHT[0] and trans < TIGHT[1], (rot, trans)
 
 
 def test_the_loop_preset_is_cheaper_and_recovers_within_the_loose_bound(problem, recovery):
