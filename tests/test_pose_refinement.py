@@ -5,6 +5,7 @@ from dataclasses import replace
 
 import numpy as np
 import torch
+from scipy.spatial.transform import Rotation
 
 from actnerf_lite.cameras import rays_from_poses
 from actnerf_lite.dataset import ViewDataset
@@ -66,6 +67,10 @@ def test_training_recovers_a_groups_pose_error_and_sharpens_its_views():
     rot, pos = pose_error(C, ERROR)
     # the 32^3 grid's voxels are 7.3 mm: the rotation halves, the position resolves to about 2 mm
     assert rot < 0.5 * rot0 and pos < 0.75 * pos0, (rot, pos, rot0, pos0)
+    # the correction moves from the identity toward the truth, not merely somewhere else
+    r_got, r_true = Rotation.from_matrix(C[:3, :3]).as_rotvec(), Rotation.from_matrix(ERROR[:3, :3]).as_rotvec()
+    assert r_got @ r_true > 0.9 * np.linalg.norm(r_got) * np.linalg.norm(r_true), (r_got, r_true)
+    assert C[:3, 3] @ ERROR[:3, 3] > 0.8 * np.linalg.norm(C[:3, 3]) * np.linalg.norm(ERROR[:3, 3]), C[:3, 3]
 
     kept = NerfEnsemble(run.obj.box_half_size, 2, 32, seed=0, config=replace(config, pose_lr=0.0))
     kept.fit(ds, steps=420, progress=False)
@@ -76,7 +81,7 @@ def test_training_recovers_a_groups_pose_error_and_sharpens_its_views():
     def mse(ens: NerfEnsemble) -> float:
         return float(((ens.render(run.train.poses[below], run.intr).mean_rgb - truth) ** 2).mean())
 
-    assert mse(refined) < mse(kept), (mse(refined), mse(kept))
+    assert mse(refined) < 0.5 * mse(kept), (mse(refined), mse(kept))  # far more than float noise
 
 
 def test_the_correction_is_saved_and_restored(tmp_path):
