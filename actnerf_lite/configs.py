@@ -286,6 +286,8 @@ class LoopConfig:
     """
 
     object: str = "cheezit"
+    object_size: float | None = None  # rescale the object to this largest extent (m); None: as it is
+    up_axis: str = "z"  # the mesh file's up direction, "z" or "y" (turned z-up: x stays, y becomes z)
     policy: str = "ours"  # one of POLICY_NAMES
     flip: bool = True  # allow Flip() actions (at most max_flips of them)
     iterations: int = field(default_factory=lambda: fast_or(20, 3))

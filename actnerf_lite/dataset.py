@@ -19,7 +19,12 @@ from actnerf_lite.rendering import ray_box_intersect
 
 @dataclass
 class View:
-    """One training image: rgb float32 (H, W, 3) in [0, 1], mask bool (H, W), T_obj_cam (4, 4)."""
+    """One training image: rgb float32 (H, W, 3) in [0, 1], mask bool (H, W), T_obj_cam (4, 4).
+
+    Every pixel is object (``mask``), background (``~mask & known``) or unknown (``~known``):
+    another body (an arm's link, a gripper) stands between the camera and where the object could
+    be, so the pixel says nothing about the object. Unknown pixels add no colour or mask loss and
+    carve nothing (:func:`actnerf_lite.occlusion.unknown_pixels` labels them)."""
 
     rgb: np.ndarray
     mask: np.ndarray
@@ -27,6 +32,12 @@ class View:
     intr: Intrinsics
     segmented: bool = True  # when True, pixels outside the mask are set to black for training
     group: int = 0  # pose group: 0 before any flip, k after the k-th (see actnerf_lite.pose_refinement)
+    known: np.ndarray | None = None  # bool (H, W): False where the pixel is unknown (None: all known)
+
+    @property
+    def known_mask(self) -> np.ndarray:
+        """``known`` as a bool (H, W) array (all True when the view has no unknown pixels)."""
+        return np.ones(self.mask.shape, bool) if self.known is None else self.known
 
 
 @dataclass
@@ -54,9 +65,10 @@ class ViewDataset:
         return len(self.views)
 
     def add(self, rgb: np.ndarray, mask: np.ndarray, T_obj_cam: np.ndarray, intr: Intrinsics,
-            segmented: bool = True, group: int = 0) -> None:
+            segmented: bool = True, group: int = 0, known: np.ndarray | None = None) -> None:
         """Add one view given in the object frame. ``rgb`` may be uint8 or float in [0, 1];
-        ``group`` is its pose group (0: the frame that defines the model)."""
+        ``group`` is its pose group (0: the frame that defines the model); ``known`` (H, W) bool
+        marks the pixels that are object or background (None: all of them)."""
         rgb = np.asarray(rgb)
         if rgb.dtype == np.uint8:
             rgb = rgb.astype(np.float32) / 255.0
@@ -71,13 +83,20 @@ class ViewDataset:
         T = check_finite_pose(T_obj_cam, "camera pose")
         if int(group) < 0:
             raise ValueError(f"a pose group is a count of flips, >= 0; got {group}")
-        self.views.append(View(rgb, mask, T.copy(), intr, segmented, int(group)))
+        if known is not None:
+            known = np.asarray(known, dtype=bool)
+            if known.shape != mask.shape:
+                raise ValueError(f"the known-pixel mask is {known.shape}, the image {mask.shape}")
+            known = None if known.all() else known.copy()
+        self.views.append(View(rgb, mask & (known if known is not None else True), T.copy(), intr, segmented,
+                               int(group), known))
 
     def add_world(self, rgb: np.ndarray, mask: np.ndarray, T_world_cam: np.ndarray,
-                  T_world_obj: np.ndarray, intr: Intrinsics, segmented: bool = True, group: int = 0) -> None:
+                  T_world_obj: np.ndarray, intr: Intrinsics, segmented: bool = True, group: int = 0,
+                  known: np.ndarray | None = None) -> None:
         """Add a view whose camera pose is known in the world frame, through the believed object pose."""
         T_obj_cam = invert(check_finite_pose(T_world_obj, "object pose")) @ check_finite_pose(T_world_cam)
-        self.add(rgb, mask, T_obj_cam, intr, segmented, group)
+        self.add(rgb, mask, T_obj_cam, intr, segmented, group, known)
 
     def extend(self, rgbs: np.ndarray, masks: np.ndarray, poses: np.ndarray, intr: Intrinsics,
                segmented: bool = True) -> None:
@@ -102,6 +121,7 @@ class ViewDataset:
         Segmented views train on the object with a black background; unsegmented views train on
         the raw image (table, robots and all) with the whole image counted as "object" for the
         opacity term, which is what makes the background's uncertainty leak into the model.
+        Unknown pixels (``View.known``) give no ray at all.
         """
         if not self.views:
             raise ValueError("the dataset is empty: add at least one view before fitting")
@@ -116,6 +136,8 @@ class ViewDataset:
             else:
                 mask = torch.ones_like(mask)
             _, _, hit = ray_box_intersect(o, d, half_size)
+            if v.known is not None:
+                hit = hit & torch.as_tensor(v.known, device=device).reshape(-1)
             group = torch.full((int(hit.sum()),), v.group, dtype=torch.long, device=device)
             chunks.append((o[hit], d[hit], rgb[hit], mask[hit], group))
         cat = [torch.cat(parts) for parts in zip(*chunks)]

@@ -77,7 +77,9 @@ def carve_occupancy(points: torch.Tensor, dataset: ViewDataset, dilate_px: int =
                     poses: np.ndarray | None = None) -> torch.Tensor:
     """Space carving: a point is empty when at least ``min_votes`` segmented views see it outside
     the object's mask (dilated by ``dilate_px`` pixels); 2 votes keep one bad mask from carving the
-    object. Points seen by fewer views, or only by unsegmented views, stay occupied. (P,) bool.
+    object. Points seen by fewer views, or only by unsegmented views, stay occupied. A pixel that
+    is unknown (``View.known``: an arm stands in front of where the object could be), or within
+    ``dilate_px`` of one, casts no vote: what is behind an occluder was not seen. (P,) bool.
     ``poses`` (N, 4, 4) replaces the views' stored cameras (e.g. the pose-corrected ones).
     """
     from scipy.ndimage import binary_dilation
@@ -93,6 +95,8 @@ def carve_occupancy(points: torch.Tensor, dataset: ViewDataset, dilate_px: int =
         w = np.floor(np.nan_to_num(uv[:, 1], nan=-1)).astype(int)
         ok &= (u >= 0) & (u < v.intr.width) & (w >= 0) & (w < v.intr.height)
         mask = binary_dilation(v.mask, iterations=dilate_px) if dilate_px else v.mask
+        if v.known is not None:  # unknown pixels (and their border) are never "seen as background"
+            mask = mask | (binary_dilation(~v.known, iterations=dilate_px) if dilate_px else ~v.known)
         votes[ok] += ~mask[w[ok], u[ok]]
     return torch.as_tensor(votes < min_votes)
 

@@ -43,9 +43,10 @@ from __future__ import annotations
 
 import json
 import os
+import sys
 import time
 from contextlib import contextmanager
-from dataclasses import asdict, fields
+from dataclasses import asdict, fields, replace
 from pathlib import Path
 from typing import Any, Callable, Protocol
 
@@ -54,6 +55,7 @@ import numpy as np
 from actnerf_lite import geometry as geo
 from actnerf_lite.configs import POLICY_NAMES, LoopConfig
 from actnerf_lite.runfolder import RunFolder, append_jsonl, read_jsonl, run_name, write_json, write_jsonl
+from actnerf_lite.seeding import run_streams
 
 #: Where the time of an iteration goes (``seconds`` of every record and of metrics.json).
 PHASES: tuple[str, ...] = ("grasp", "decide", "move_capture", "flip_recovery", "train", "evaluate")
@@ -64,6 +66,13 @@ DISTURB_TOL_DEG = 0.5
 #: A recovery is trusted when its image loss is at most this multiple of the loss of the same
 #: views of the object at its known pose before the flip.
 RECOVERY_TRUST_RATIO = 3.0
+#: The collapse guard rolls an iteration back when the PSNR of its guard views (the start's training
+#: views) falls by more than this after training on the iteration's captures ...
+GUARD_DROP_DB = 1.5
+#: ... a PSNR with this ceiling, -10 log10(MSE + 10^(-ceiling/10)): a model reproduces its own views
+#: at 33-37 dB at full size, and new views move that by 3 dB (MSE x 2) without anything going wrong;
+#: a collapse (the object carved away) takes it from the low 20s to the low teens.
+GUARD_CEILING_DB = 25.0
 #: How many poses (the chosen one, then alternatives) a capture tries before giving up.
 MAX_POSE_TRIES = 8
 #: The replay records the workcell's joint positions every this many simulated seconds.
@@ -102,9 +111,15 @@ def check_config(cfg: LoopConfig) -> LoopConfig:
         raise ValueError(f"unknown masks {cfg.masks!r}: choose 'classical' (the segmenter) or 'sim'")
     for name in ("iterations", "initial_views", "views_per_iteration", "image_size", "members",
                  "initial_steps", "steps_per_iteration", "n_validation", "recovery_views"):
-        value = getattr(cfg, name)
-        if not isinstance(value, (int, np.integer)) or value < (0 if name in ("iterations",) else 1):
-            raise ValueError(f"{name} must be a positive integer, got {value!r}")
+        value, least = getattr(cfg, name), 0 if name == "iterations" else 1
+        if not isinstance(value, (int, np.integer)) or isinstance(value, bool) or value < least:
+            what = "an integer >= 0 (0: only the start)" if least == 0 else "an integer >= 1"
+            raise ValueError(f"{name} must be {what}, got {value!r}")
+    if cfg.object_size is not None and not (isinstance(cfg.object_size, (int, float, np.number))
+                                            and np.isfinite(cfg.object_size) and cfg.object_size > 0):
+        raise ValueError(f"object_size must be a positive number of metres (largest extent), got {cfg.object_size!r}")
+    if cfg.up_axis not in ("z", "y"):
+        raise ValueError(f"up_axis must be 'z' or 'y' (the mesh file's up direction), got {cfg.up_axis!r}")
     if not isinstance(cfg.min_views_before_flip, (int, np.integer)) or cfg.min_views_before_flip < 0:
         raise ValueError("min_views_before_flip must be an integer >= 0 (0: flip as soon as a grasp passes), "
                          f"got {cfg.min_views_before_flip!r}")
@@ -208,6 +223,8 @@ class ActiveLearningLoop:
         self.stop_reason = ""
         self.replay_frames: list[np.ndarray] = []  # workcell qpos after each robot action
         self.replay_labels: list[str] = []
+        self._recovery_captures_last: list = []  # the captures the last recovery was judged on
+        self._guard_views = np.zeros(0, int)  # the collapse guard's views (the start's), set by start()
         if resume and (self.folder.finished or self._restore()):
             return
         self.folder.create({"loop": asdict(self.cfg), "kit_version": _kit_version()})
@@ -224,8 +241,10 @@ class ActiveLearningLoop:
         from actnerf_lite.views import GroundTruthRenderer, validation_poses
 
         cfg = self.cfg
-        self.obj = load_object(cfg.object)
-        self.wc = Workcell(obj=self.obj, seed=cfg.seed, image_size=cfg.image_size, pose_noise=cfg.pose_noise)
+        self.obj = load_object(cfg.object, cfg.object_size, cfg.up_axis)
+        streams = run_streams(cfg.seed)  # every random stream of the run, from one SeedSequence
+        self.wc = Workcell(obj=self.obj, seed=cfg.seed, image_size=cfg.image_size, pose_noise=cfg.pose_noise,
+                           rng=streams.rng("workcell"))
         self.truth = Truth(self.wc)  # evaluation only
         self.intr = self.wc.intr
         self.dataset = ViewDataset()
@@ -233,10 +252,12 @@ class ActiveLearningLoop:
         if getattr(self.policy, "learner", "ensemble") == "activenerf":
             from actnerf_lite.activenerf import ActiveNeRF
 
-            self.learner = ActiveNeRF(self.obj.box_half_size, seed=cfg.seed)
+            self.learner = ActiveNeRF(self.obj.box_half_size, seed=streams.int_seed("learner"))
         else:
-            self.learner = NerfEnsemble(self.obj.box_half_size, cfg.members, seed=cfg.seed)
-        self.rng = np.random.default_rng(cfg.seed)
+            self.learner = NerfEnsemble(self.obj.box_half_size, cfg.members, seed=streams.int_seed("learner"))
+        self.view_rng = streams.rng("views")  # the initial poses and the perturbed twins
+        self.policy_rng = streams.rng("policy")  # what the policy draws (candidates, random choices)
+        self.recovery_seed = streams.int_seed("recovery")
         with GroundTruthRenderer(self.obj, Intrinsics(cfg.image_size, cfg.image_size, self.intr.fovy_deg)) as r:
             self.validation = r.render(validation_poses(self.obj, cfg.n_validation))
         self._truth_ref = self.truth.object_pose()
@@ -268,22 +289,24 @@ class ActiveLearningLoop:
         """Iteration 0: the initial captures and the first fit."""
         cfg = self.cfg
         self._begin_iteration()
+        rec0: dict[str, Any] = {"iteration": 0, "kind": "start"}
         c = self.wc.believed_object_pose[:3, 3]
         radius = self._shell_radius(initial=True)
         with self._phase("move_capture"):
             taken = 0
-            for T in initial_poses(c, radius, cfg.initial_views, self.rng):
+            for T in initial_poses(c, radius, cfg.initial_views, self.view_rng):
                 if taken == cfg.initial_views:
                     break
-                if self._move(T) is not None:
-                    self._capture(0, "initial")
+                if self._move(T) is not None and self._capture(0, "initial", rec0) is not None:
                     taken += 1
         if taken < cfg.initial_views:
             raise RuntimeError(f"only {taken} of {cfg.initial_views} initial views were reachable around the "
                                f"object at {radius:.2f} m: check the layout or the object size")
         self._train(cfg.initial_steps)
-        record = {"iteration": 0, "kind": "start", "views": len(self.dataset)}
-        return self._end_iteration(record, evaluate=True)
+        self._guard_views = np.arange(len(self.dataset))  # the collapse guard's fixed subset
+        rec0["views"] = len(self.dataset)
+        rec0["guard"] = {"psnr": self._guard_psnr()}
+        return self._end_iteration(rec0, evaluate=True)
 
     def step(self) -> dict:
         """One iteration: grasp check, decision, execution, training, evaluation."""
@@ -309,7 +332,7 @@ class ActiveLearningLoop:
                 rec["grasp"]["waiting_for_views"] = True
         with self._phase("decide"):
             state = RobotState.from_workcell(self.wc, flip_pose=flip_pose)
-            action = self.policy.choose(self.learner, self.dataset, state, self.intr, self.rng)
+            action = self.policy.choose(self.learner, self.dataset, state, self.intr, self.policy_rng)
         rec.update(self._action_columns(action))
         planned = float(action.Gamma)
         if not within_budget(self.cost, planned, cfg.budget):
@@ -318,15 +341,23 @@ class ActiveLearningLoop:
             return {"iteration": k, "stopped": "budget", "planned_cost": planned, "cumulative_cost": self.cost}
         T_world_obj = self.wc.believed_object_pose
         cams_before = {a: self.wc.camera_pose(a) for a in ("left", "right")}
+        views_before = len(self.dataset)
         if action.kind == "flip":
             with self._phase("flip_recovery"):
                 rec["flip"] = self._flip(grasp)
             if not rec["flip"]["executed"]:  # nothing moved: decide again without the flip
                 with self._phase("decide"):
                     state = RobotState.from_workcell(self.wc, flip_pose=None)
-                    action = self.policy.choose(self.learner, self.dataset, state, self.intr, self.rng)
+                    action = self.policy.choose(self.learner, self.dataset, state, self.intr, self.policy_rng)
                 rec.update(self._action_columns(action))
             T_world_obj = self.wc.believed_object_pose
+            if self.stop_reason:  # no trusted pose after the flip: nothing is fused through it
+                rec["views"] = len(self.dataset)
+                rec["stopped"] = self.stop_reason
+                rec["cost"] = _flip_cost(self.policy)
+                self.cost += rec["cost"]
+                rec["cumulative_cost"] = self.cost
+                return self._end_iteration(rec, evaluate=True)
         flipped = action.kind == "flip" and rec["flip"]["executed"]
         with self._phase("move_capture"):
             reached = self._take_views(k, action, T_world_obj, rec)
@@ -335,7 +366,7 @@ class ActiveLearningLoop:
         self.cost += rec["cost"]
         rec["cost"] += rec.get("flip", {}).get("cost", 0.0)  # an external flip's, already spent
         rec["cumulative_cost"] = self.cost
-        self._train(cfg.steps_per_iteration)
+        self._train_guarded(cfg.steps_per_iteration, views_before, rec)
         rec["views"] = len(self.dataset)
         evaluate = k == cfg.iterations or (cfg.eval_every > 0 and k % cfg.eval_every == 0)
         return self._end_iteration(rec, evaluate=evaluate)
@@ -347,21 +378,22 @@ class ActiveLearningLoop:
         targets = T_world_obj[None] @ np.concatenate([action.T_obj_cam[None], _alternatives(action)])
         first = None
         for i, T in enumerate(targets[:MAX_POSE_TRIES]):
+            # a pose out of reach, or one from which the robot hides the object, falls back to the next
             first = self._move(T, arm=action.arm if i == 0 else None)
-            if first is not None:
+            if first is not None and self._capture(k, "chosen", rec) is not None:
                 rec["fallbacks"] = i
                 break
+            first = None
         if first is None:
             rec["fallbacks"] = -1
-            rec["note"] = f"none of {min(len(targets), MAX_POSE_TRIES)} candidate poses was reachable"
+            rec["note"] = (f"none of {min(len(targets), MAX_POSE_TRIES)} candidate poses was reachable with the "
+                           "object in sight")
             return None
         arm, T_reached = first
-        self._capture(k, "chosen")
         for j in range(cfg.views_per_iteration - 1):
-            for _ in range(4):  # a perturbed pose can be out of reach: draw another
-                T = perturb_pose(T_reached, self.rng, cfg.perturb_pos_m, cfg.perturb_rot_deg)
-                if self._move(T, arm=arm) is not None:
-                    self._capture(k, f"perturbed{j + 1}")
+            for _ in range(4):  # a perturbed pose can be out of reach or hidden: draw another
+                T = perturb_pose(T_reached, self.view_rng, cfg.perturb_pos_m, cfg.perturb_rot_deg)
+                if self._move(T, arm=arm) is not None and self._capture(k, f"perturbed{j + 1}", rec) is not None:
                     break
         return first
 
@@ -421,14 +453,28 @@ class ActiveLearningLoop:
                 f"iteration {self.iteration + 1}: a move disturbed the object ({pos * 1000:.1f} mm, {rot:.2f} deg); "
                 "the workcell's path checks should have refused it. The run folder keeps the last good checkpoint.")
 
-    def _capture(self, iteration: int, tag: str):
-        """Capture with the arm that moved last, segment, add through the believed object pose."""
+    def _capture(self, iteration: int, tag: str, rec: dict):
+        """Capture with the arm that moved last, segment, label the pixels the robot hides
+        (:mod:`actnerf_lite.occlusion`) and add the view through the believed object pose; or, when
+        the robot hides more than ``MAX_HIDDEN_SHARE`` of where the model expects the object, set the
+        capture aside (listed under ``set_aside`` in ``rec`` and in ``captures/set_aside.jsonl``) and
+        return None, so the caller falls back to another pose."""
+        from actnerf_lite.occlusion import MAX_HIDDEN_SHARE, hidden_share, predicted_silhouette, unknown_pixels
+
         cap = self.wc.capture()
+        self._record_frame("capture")
         mask = self._mask(cap)
         T_wo = self.wc.believed_object_pose if self.group_pose is None else self.group_pose
-        self.dataset.add_world(cap.rgb, mask, cap.T_world_cam, T_wo, cap.intr, group=self.pose_group)
-        self._save_capture(cap, mask, iteration, tag, geo.invert(T_wo) @ cap.T_world_cam)
-        self._record_frame("capture")
+        T_obj_cam = geo.invert(T_wo) @ cap.T_world_cam
+        unknown = unknown_pixels(self.wc.robot_pixels(cap), cap.depth, T_obj_cam, cap.intr, self.learner.half_size)
+        share = hidden_share(unknown, predicted_silhouette(self.learner, T_obj_cam, cap.intr, mask | unknown))
+        if share > MAX_HIDDEN_SHARE:
+            self._save_capture(cap, mask, iteration, f"{tag}_setaside", None, unknown, hidden=share)
+            rec.setdefault("set_aside", []).append({"tag": tag, "reason": "occluded", "hidden_share": round(share, 4)})
+            return None
+        self.dataset.add_world(cap.rgb, mask, cap.T_world_cam, T_wo, cap.intr, group=self.pose_group,
+                               known=~unknown)
+        self._save_capture(cap, mask, iteration, tag, T_obj_cam, unknown, hidden=share)
         return cap
 
     def _mask(self, cap) -> np.ndarray:
@@ -467,7 +513,7 @@ class ActiveLearningLoop:
             self.folder.save_model(self.learner.state_dict(), "before_flip.pt")
         # the reference: the same recovery views of the object where the robot knows it is (the
         # loss a correct recovery can reach with this model; training views would flatter it)
-        config = RecoveryConfig.loop()
+        config = replace(RecoveryConfig.loop(), seed=self.recovery_seed)
         before = [] if self.cfg.oracle_pose else self._recovery_captures(T_before, 20.0, "reference")
         reference = pose_loss(self.learner, before, self.intr, T_before, config) if before else float("nan")
         res = self.wc.flip(grasp)
@@ -487,6 +533,16 @@ class ActiveLearningLoop:
             recovery = {"T_world_obj": self.truth.object_pose(), "recovery_trusted": True, "oracle": True}
         else:
             recovery = self._recover(nominals, reference, config)
+            if (not res.ok or not recovery["recovery_trusted"]) and self._recovery_captures_last:
+                recovery = self._search_resting(recovery, reference, config)
+        if not recovery["recovery_trusted"]:  # never fuse an image through a pose the loop does not trust
+            self.stop_reason = "pose_untrusted"
+            recovery["pose_action"] = "; ".join(filter(None, [recovery.get("pose_action"),
+                                                              "stopped the run: no trusted pose after the flip"]))
+            print(f"warning: iteration {self.iteration + 1}: the object's pose after the flip is not trusted "
+                  f"(best loss {recovery.get('recovery_loss', float('nan')):.4f} per image against "
+                  f"{RECOVERY_TRUST_RATIO:g} x {reference:.4f}); the run stops here, before any image is fused "
+                  "through it", file=sys.stderr, flush=True)
         self.wc.set_believed_object_pose(recovery["T_world_obj"])
         if self.cfg.refine_pose and not self.cfg.oracle_pose and hasattr(self.learner, "pose_corrections"):
             self.pose_group, self.group_pose = self.flips_done, recovery["T_world_obj"].copy()
@@ -520,7 +576,7 @@ class ActiveLearningLoop:
         cameras, starting from the best pose so far."""
         from actnerf_lite.pose_recovery import reacquire
 
-        best, attempts = None, 0
+        best, attempts, best_captures = None, 0, []
         for azimuth0, tag in ((20.0, "recovery"), (65.0, "retry")):
             captures = self._recovery_captures(nominals[0], azimuth0, tag)
             attempts += 1
@@ -529,16 +585,43 @@ class ActiveLearningLoop:
             for T_nom in nominals if best is None else [best.T_world_obj]:
                 rec = reacquire(self.learner, captures, self.intr, T_nom, config=config)
                 if best is None or rec.loss_per_image < best.loss_per_image:
-                    best = rec
-            if best.loss_per_image <= RECOVERY_TRUST_RATIO * reference:
+                    best, best_captures = rec, captures
+            if _trusted(best.loss_per_image, reference, config):
                 break
+        self._recovery_captures_last = best_captures
         if best is None:
             return {"T_world_obj": nominals[0], "recovery_trusted": False, "recovery_attempts": attempts,
                     "recovery_note": "no recovery capture could be taken; kept the intended pose"}
         return {"T_world_obj": best.T_world_obj, "recovery_loss": float(best.loss_per_image),
                 "recovery_reference_loss": float(reference),
-                "recovery_trusted": bool(best.loss_per_image <= RECOVERY_TRUST_RATIO * reference),
+                "recovery_trusted": _trusted(best.loss_per_image, reference, config),
                 "recovery_attempts": attempts, "recovery_seconds": float(best.seconds)}
+
+    def _search_resting(self, recovery: dict, reference: float, config) -> dict:
+        """After a failed flip or an untrusted recovery, search harder: over the learned surface's
+        resting poses on the table, six faces down at eight headings each, and the recovery's own
+        answer (:mod:`actnerf_lite.pose_search`), from the captures of the best attempt. The best
+        is trusted only when it passes the recovery's test and no distinct pose explains the
+        captures almost as well; the record says what was searched (``pose_action``)."""
+        from actnerf_lite.metrics import density_mesh
+        from actnerf_lite.pose_search import AMBIGUITY_RATIO, resting_candidates, runner_up, search_resting_poses
+
+        verts = np.asarray(density_mesh(self.learner).vertices)
+        if len(verts) == 0:  # nothing learned yet: the modelled cube's corners
+            h = self.learner.half_size
+            verts = np.array([[x, y, z] for x in (-h, h) for y in (-h, h) for z in (-h, h)])
+        cands = resting_candidates(verts, recovery["T_world_obj"], self.wc.layout.table_top_z)
+        cands = np.concatenate([recovery["T_world_obj"][None], cands])
+        results = search_resting_poses(self.learner, self._recovery_captures_last, self.intr, cands, config)
+        best = results[0]
+        second = runner_up(results, best)
+        ambiguous = second is not None and second.loss_per_image < AMBIGUITY_RATIO * best.loss_per_image
+        out = dict(recovery, T_world_obj=best.T_world_obj, recovery_loss=float(best.loss_per_image),
+                   recovery_trusted=_trusted(best.loss_per_image, reference, config) and not ambiguous,
+                   pose_action=f"searched {len(cands)} resting poses",
+                   runner_up_loss=float(second.loss_per_image) if second is not None else float("nan"),
+                   ambiguous=bool(ambiguous))
+        return out
 
     def _recovery_captures(self, T_nominal: np.ndarray, azimuth0_deg: float, tag: str) -> list:
         """Captures (rgb, mask, T_world_cam) from ``recovery_views`` cameras around a pose (not
@@ -559,6 +642,63 @@ class ActiveLearningLoop:
         return out
 
     # ------------------------------------------------------------------ learning and metrics
+    def _train_guarded(self, steps: int, views_before: int, rec: dict) -> None:
+        """Train, then guard against collapse: when the PSNR of the fixed guard views (the start's
+        training views, :meth:`_guard_psnr`) falls more than ``GUARD_DROP_DB`` below its value after
+        the last iteration, warn (``rec["warning"]`` and a line on the terminal), roll the learner
+        back to its state before this training, set this iteration's captures aside (listed under
+        ``rec["set_aside"]`` and in ``captures/set_aside.jsonl``) and train the same steps without
+        them."""
+        import copy
+
+        before = copy.deepcopy(self.learner.state_dict())
+        belief = self.wc.believed_object_pose.copy()
+        self._train(steps)
+        value = self._guard_psnr()
+        previous = self.records[-1].get("guard", {}).get("psnr") if self.records else None
+        rec["guard"] = {"psnr": value}
+        if previous is None or not value < previous - GUARD_DROP_DB or len(self.dataset) == views_before:
+            return
+        rec["warning"] = (f"collapse guard: the guard views fell from {previous:.2f} to {value:.2f} dB; rolled back "
+                          f"and set this iteration's {len(self.dataset) - views_before} capture(s) aside")
+        print(f"warning: iteration {rec['iteration']}: {rec['warning']}", file=sys.stderr, flush=True)
+        self.learner.load_state_dict(before)
+        self.wc.set_believed_object_pose(belief)
+        self._set_aside(views_before, f"the guard views fell {previous - value:.2f} dB after training on them", rec)
+        self._train(steps)
+        rec["guard"] = {"psnr": self._guard_psnr(), "rolled_back_from": value}
+
+    def _set_aside(self, first_view: int, reason: str, rec: dict) -> None:
+        """Take the views from ``first_view`` on out of the dataset; list them as set aside."""
+        path = self.folder.captures_dir / "captures.jsonl"
+        rows = read_jsonl(path)
+        moved = [r for r in rows if r["view"] >= first_view]
+        write_jsonl(path, [r for r in rows if r["view"] < first_view])
+        for r in moved:  # renamed out of the numbered training images
+            new = f"it{r['iteration']:02d}_{r['tag']}_setaside.png"
+            for old_name, new_name in ((r["file"], new), (r["file"][:-4] + "_mask.png", new[:-4] + "_mask.png")):
+                (self.folder.captures_dir / old_name).replace(self.folder.captures_dir / new_name)
+            append_jsonl(self.folder.captures_dir / "set_aside.jsonl", {**r, "file": new, "reason": reason})
+            rec.setdefault("set_aside", []).append({"tag": r["tag"], "reason": "collapse", "file": new})
+        del self.dataset.views[first_view:]
+
+    def _guard_psnr(self) -> float:
+        """The collapse guard's measure: the mean over the guard views (the start's training views)
+        of the PSNR, with a ceiling of ``GUARD_CEILING_DB``, of the learner's mean image against the
+        segmented capture, on known pixels. Cheap: a handful of the learner's own views, rendered once."""
+        floor = 10.0 ** (-GUARD_CEILING_DB / 10.0)
+        views = [self.dataset.views[i] for i in self._guard_views if i < len(self.dataset)]
+        if not views:
+            return float("nan")
+        pred = self.learner.render(np.stack([v.T_obj_cam for v in views]), views[0].intr).rgb.mean(0)
+        pred = pred.detach().cpu().numpy()
+        values = []
+        for v, img in zip(views, pred):
+            k = v.known_mask
+            target = v.rgb * v.mask[..., None] if v.segmented else v.rgb
+            values.append(-10.0 * np.log10(float(np.mean((img[k] - target[k]) ** 2)) + floor))
+        return float(np.mean(values))
+
     def _train(self, steps: int) -> None:
         """Train; after a re-acquired flip, move the belief by the trained correction of its group."""
         from actnerf_lite.pose_refinement import corrected_object_pose
@@ -634,21 +774,30 @@ class ActiveLearningLoop:
             self.replay_labels.append(f"{self.iteration + 1}:")
             self._next_frame_time = data.time + REPLAY_DT
 
-    def _save_capture(self, cap, mask: np.ndarray, iteration: int, tag: str, T_obj_cam: np.ndarray | None) -> None:
-        """Write a capture's PNG and mask; training views (``T_obj_cam`` given) are listed in
-        captures.jsonl, recovery captures in recovery.jsonl."""
+    def _save_capture(self, cap, mask: np.ndarray, iteration: int, tag: str, T_obj_cam: np.ndarray | None,
+                      unknown: np.ndarray | None = None, hidden: float | None = None) -> None:
+        """Write a capture's PNG and mask (the mask PNG: object 255, unknown 128, background 0);
+        training views (``T_obj_cam`` given) are listed in captures.jsonl, captures set aside as
+        occluded in set_aside.jsonl, recovery captures in recovery.jsonl."""
         from PIL import Image
 
         training = T_obj_cam is not None
+        set_aside = tag.endswith("_setaside")
         n = len(self.dataset) - 1
         stem = f"{n:03d}_it{iteration:02d}_{tag}" if training else f"it{iteration:02d}_{tag}"
+        labels = mask.astype(np.uint8) * 255
+        if unknown is not None:
+            labels[unknown] = 128
         Image.fromarray(np.asarray(cap.rgb, np.uint8)).save(self.folder.captures_dir / f"{stem}.png")
-        Image.fromarray(mask.astype(np.uint8) * 255).save(self.folder.captures_dir / f"{stem}_mask.png")
+        Image.fromarray(labels).save(self.folder.captures_dir / f"{stem}_mask.png")
         row = {"iteration": iteration, "tag": tag, "arm": cap.arm, "file": f"{stem}.png",
                "T_world_cam": np.round(cap.T_world_cam, 6)}
+        if unknown is not None:
+            row.update(unknown_share=round(float(unknown.mean()), 5), hidden_share=round(float(hidden), 5))
         if training:
             row.update(view=n, T_obj_cam=np.round(T_obj_cam, 6), group=self.pose_group)
-        append_jsonl(self.folder.captures_dir / ("captures.jsonl" if training else "recovery.jsonl"), row)
+        name = "captures.jsonl" if training else ("set_aside.jsonl" if set_aside else "recovery.jsonl")
+        append_jsonl(self.folder.captures_dir / name, row)
 
     def _title(self) -> str:
         return f"{self.obj.name}, {self.cfg.policy}{' with flip' if self.cfg.flip else ''}, seed {self.cfg.seed}"
@@ -662,6 +811,7 @@ class ActiveLearningLoop:
             "view_T_obj_cam": np.stack([v.T_obj_cam for v in views]),
             "view_segmented": np.array([v.segmented for v in views]),
             "view_group": self.dataset.groups,
+            "view_known": np.stack([v.known_mask for v in views]),
             "replay_qpos": np.stack(self.replay_frames) if self.replay_frames else np.zeros((0, self.wc.model.nq)),
         }
         wc_arrays, wc_state = _split_state(self.wc.get_state())
@@ -669,7 +819,9 @@ class ActiveLearningLoop:
         state = {"iteration": self.iteration, "cost": self.cost, "flips_done": self.flips_done,
                  "pose_group": self.pose_group,
                  "group_pose": None if self.group_pose is None else self.group_pose.tolist(),
-                 "stop_reason": self.stop_reason, "rng": self.rng.bit_generator.state,
+                 "stop_reason": self.stop_reason,
+                 "rng": {"views": self.view_rng.bit_generator.state, "policy": self.policy_rng.bit_generator.state},
+                 "guard_views": self._guard_views.tolist(),
                  "truth_ref": self._truth_ref, "records": self.records, "seconds": self.seconds,
                  "replay_labels": self.replay_labels, "next_frame_time": self._next_frame_time,
                  "workcell": wc_state}
@@ -686,16 +838,23 @@ class ActiveLearningLoop:
         self.learner.load_state_dict(learner_state)
         intr = Intrinsics(self.cfg.image_size, self.cfg.image_size, self.intr.fovy_deg)
         groups = arrays.get("view_group", np.zeros(len(arrays["view_rgb"]), int))  # older runs: no groups
-        for rgb, mask, T, seg, g in zip(arrays["view_rgb"], arrays["view_mask"], arrays["view_T_obj_cam"],
-                                        arrays["view_segmented"], groups):
-            self.dataset.add(rgb, mask, T, intr, bool(seg), int(g))
+        known = arrays.get("view_known", np.ones(arrays["view_mask"].shape, bool))  # older runs: all known
+        for rgb, mask, T, seg, g, kn in zip(arrays["view_rgb"], arrays["view_mask"], arrays["view_T_obj_cam"],
+                                            arrays["view_segmented"], groups, known):
+            self.dataset.add(rgb, mask, T, intr, bool(seg), int(g), known=kn)
         wc_arrays = {k[3:]: v for k, v in arrays.items() if k.startswith("wc_")}
         self.wc.set_state({**state["workcell"], **wc_arrays})
         self.iteration, self.cost, self.flips_done = state["iteration"], state["cost"], state["flips_done"]
         self.pose_group = int(state.get("pose_group", 0))
         self.group_pose = None if state.get("group_pose") is None else np.asarray(state["group_pose"], float)
         self.stop_reason = state["stop_reason"]
-        self.rng.bit_generator.state = state["rng"]
+        if "views" not in state["rng"]:
+            raise ValueError(f"the checkpoint in {self.folder.path} was written by an older kit, whose loop drew "
+                             "every choice from one random stream; this kit cannot continue it the same way. "
+                             "Finish it with the kit that started it, or start the run again in another --out")
+        self.view_rng.bit_generator.state = state["rng"]["views"]
+        self.policy_rng.bit_generator.state = state["rng"]["policy"]
+        self._guard_views = np.asarray(state.get("guard_views", []), int)
         self._truth_ref = np.asarray(state["truth_ref"], float)
         self.records = state["records"]
         self.seconds = {p: float(state["seconds"].get(p, 0.0)) for p in PHASES}
@@ -709,7 +868,8 @@ class ActiveLearningLoop:
     def _trim_captures(self) -> None:
         """Forget the captures of an iteration lost to a kill (they are taken again)."""
         for name, keep in (("captures.jsonl", lambda r: r["view"] < len(self.dataset)),
-                           ("recovery.jsonl", lambda r: r["iteration"] <= self.iteration)):
+                           ("recovery.jsonl", lambda r: r["iteration"] <= self.iteration),
+                           ("set_aside.jsonl", lambda r: r["iteration"] <= self.iteration)):
             path = self.folder.captures_dir / name
             rows = read_jsonl(path)
             if rows:
@@ -732,10 +892,26 @@ def describe(rec: dict, total: int) -> str:
             body += f"  flip {'ok' if f.get('ok') else 'FAILED'}"
             if "true_rot_err_deg" in f:
                 body += f" (pose error {f['true_rot_err_deg']:.1f} deg / {1000 * f['true_pos_err_m']:.0f} mm)"
+            if "pose_action" in f:
+                body += f" [{f['pose_action']}]"
+    if rec.get("set_aside"):
+        reasons = sorted({a["reason"] for a in rec["set_aside"]})
+        body += f"  set aside {len(rec['set_aside'])} ({', '.join(reasons)})"
+    if rec.get("stopped"):
+        body += f"  STOPPED: {rec['stopped']}"
     if "psnr" in rec:
         q = rec["psnr"]
         body += f"  PSNR {q['psnr']:5.2f} dB (exposed {q['psnr_exposed']:5.2f}, unexposed {q['psnr_unexposed']:5.2f})"
     return f"{head} {body}  {sum(rec['seconds'].values()):5.1f} s"
+
+
+def _trusted(loss_per_image: float, reference: float, config) -> bool:
+    """A recovery is trusted when its loss per image is at most RECOVERY_TRUST_RATIO times the
+    reference (the same views at the known pose before the flip); without a reference, when it is
+    at most the recovery's absolute ``max_loss``."""
+    if np.isfinite(reference):
+        return bool(loss_per_image <= RECOVERY_TRUST_RATIO * reference)
+    return bool(loss_per_image <= config.max_loss)
 
 
 def _kit_version() -> str:

@@ -56,8 +56,16 @@ class GroupCorrections:
 
     def apply(self, origins: torch.Tensor, dirs: torch.Tensor,
               group: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-        """Rays (R, 3) of cameras in groups ``group`` (R,) moved to their corrected cameras."""
-        C = self.matrices()[group]
+        """Rays (R, 3) of cameras in groups ``group`` (R,) moved to their corrected cameras.
+
+        The per-ray matrices are gathered with ``index_select``, whose backward sums the rays of a
+        group in a fixed order. Advanced indexing (``matrices()[group]``) would back-propagate
+        through ``index_put_(accumulate=True)``, which on a CPU adds float32 gradients with atomic
+        adds from several threads once a batch is large: every one of the thousands of rays of a
+        group lands on the same 16 numbers, in an order set by thread timing, so two runs of the
+        same seed drifted apart in the 7th digit after the first flip, and more on a busy machine.
+        """
+        C = torch.index_select(self.matrices(), 0, group)
         R, t = C[:, :3, :3], C[:, :3, 3]
         return (R @ origins[..., None])[..., 0] + t, (R @ dirs[..., None])[..., 0]
 

@@ -287,7 +287,7 @@ def below_views(folder: str | Path, n: int = 4, path: str | Path | None = None):
 
     folder = Path(folder)
     cfg, _, _ = load_run(folder)
-    obj = load_object(cfg["object"])
+    obj = load_object(cfg["object"], cfg.get("object_size"), cfg.get("up_axis", "z"))
     intr = Intrinsics(cfg["image_size"], cfg["image_size"], 45.0)
     poses = validation_poses(obj, cfg["n_validation"])
     below = poses[~exposed_mask(poses)]

@@ -3,6 +3,9 @@ flips over random placements, and seeded moves over the view shell with the obje
 displacement (a move must never disturb it)."""
 from __future__ import annotations
 
+from contextlib import contextmanager
+from typing import Callable
+
 import numpy as np
 
 from actnerf_lite import geometry as geo
@@ -75,3 +78,48 @@ def flip_trials(object_name: str, trials: int = 10, seed: int = 0, max_yaw_deg: 
         "pos_err_m_median": float(np.median([r["pos_err_m"] for r in ok])) if ok else float("nan"),
         "per_trial": rows,
     }
+
+
+
+@contextmanager
+def occluding_captures(wc: Workcell, when: Callable[[], bool], frac: float = 0.55):
+    """Occlusion studies: while active, every capture for which ``when()`` is true is taken with the
+    other arm placed between the camera and the object (:func:`place_arm_between`), which is put
+    back right after the image, so the physics never sees it."""
+    import mujoco
+
+    original = wc.capture
+
+    def capture(arm: str | None = None):
+        if not when():
+            return original(arm)
+        arm = arm or wc.active_arm
+        qpos, qvel = wc.data.qpos.copy(), wc.data.qvel.copy()
+        place_arm_between(wc, arm, frac)
+        try:
+            return original(arm)
+        finally:
+            wc.data.qpos[:], wc.data.qvel[:] = qpos, qvel
+            mujoco.mj_forward(wc.model, wc.data)
+
+    wc.capture = capture
+    try:
+        yield wc
+    finally:
+        del wc.capture
+
+
+def place_arm_between(wc: Workcell, capturing_arm: str, frac: float = 0.55) -> bool:
+    """Occlusion studies: put the other arm's camera on the line from the object's believed centre
+    to ``capturing_arm``'s camera, ``frac`` of the way out, by IK and without a path (the moves'
+    checks would park it), so that its hand and links hide part of the object from that camera.
+    Returns whether the IK reached the point."""
+    import mujoco
+
+    other = "right" if capturing_arm == "left" else "left"
+    c = wc.believed_object_pose[:3, 3]
+    p = c + frac * (wc.camera_pose(capturing_arm)[:3, 3] - c)
+    res = wc._solve(other, geo.look_at(p[None], c)[0])
+    wc.data.qpos[wc.arms[other].qpos] = res.q
+    mujoco.mj_forward(wc.model, wc.data)
+    return bool(res.pos_err_m < 0.005)

@@ -245,7 +245,8 @@ class Workcell:
     touch_watch_m: float = TOUCH_WATCH_M
 
     def __init__(self, object_name: str = "cheezit", seed: int = 0, image_size: int | None = None, obj=None,
-                 pose_noise: bool = False, layout: Layout = DEFAULT_LAYOUT, timestep: float = 0.005):
+                 pose_noise: bool = False, layout: Layout = DEFAULT_LAYOUT, timestep: float = 0.005,
+                 rng: np.random.Generator | None = None):
         if obj is None:
             from actnerf_lite import objects
 
@@ -257,7 +258,8 @@ class Workcell:
         self.pose_noise = bool(pose_noise)
         #: called with ``data`` after every physics step (e.g. to record an episode for a replay)
         self.on_step: Callable[[mujoco.MjData], None] | None = None
-        self.rng = np.random.default_rng(seed)
+        #: the image-pose noise's stream (a run passes its own child of the run's SeedSequence)
+        self.rng = rng if rng is not None else np.random.default_rng(seed)
         self.spec = compose_spec(obj, layout, timestep=timestep)
         self.model = self.spec.compile()
         self.data = mujoco.MjData(self.model)
@@ -907,6 +909,12 @@ class Workcell:
         frame = self.renderer.render(self.data, T_image, self.intr.fovy_deg)
         mask = np.isin(frame.seg, self.object_geoms)
         return Capture(frame.rgb, frame.depth, frame.seg, mask, T_reached, self.intr, arm)
+
+    def robot_pixels(self, cap: Capture) -> np.ndarray:
+        """Where a capture shows one of the robots (either arm, hand or fingers), (H, W) bool: the
+        pixels where the robot's model at the measured joints is the visible surface, read from the
+        renderer's geom ids (:mod:`actnerf_lite.occlusion` turns them into unknown pixels)."""
+        return self._is_arm_geom[np.clip(cap.seg, 0, None)] & (cap.seg >= 0)
 
     # ----------------------------------------------------------------- Flip
     def flip(self, grasp=None):
