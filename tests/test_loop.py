@@ -63,6 +63,19 @@ def test_each_policy_runs_and_writes_its_folder(tmp_path, policy, flip):
     assert model.total_steps == records[-1]["train_steps"]
     page = (tmp_path / "r" / "replay.html").read_text()
     assert "animation" in page.lower()
+    # the flip: the grasp check runs on the model while a flip is allowed; a baseline flips at the
+    # first grasp it is offered (the planner of "ours" may prefer a move); flips are counted
+    executed = [r["iteration"] for r in records[1:] if r.get("flip", {}).get("executed")]
+    assert metrics["flips"] == len(executed) == records[-1]["flips_done"] <= cfg.max_flips
+    if not flip:
+        assert executed == [] and all("grasp" not in r for r in records)
+    elif policy != "activenerf":  # ActiveNeRF's flip is external, at a fixed iteration, without a grasp check
+        for before, r in zip(records, records[1:]):  # checked in every iteration that may still flip
+            assert ("grasp" in r) == (before["flips_done"] < cfg.max_flips), r
+        offered = [r["iteration"] for r in records[1:] if r.get("grasp", {}).get("flip_possible")]
+        if policy != "ours":
+            assert offered and executed == offered[:1], (offered, executed)  # the Rubik's cube is graspable
+            assert records[executed[0]]["kind"] == "flip"
 
 
 def test_a_killed_run_leaves_a_readable_folder_and_resumes_to_the_same_numbers(tmp_path, monkeypatch):
@@ -158,6 +171,33 @@ def test_the_flip_branch_frame_is_the_pose_the_executed_flip_reaches():
         assert rot < 4.0 and pos < 0.01
     finally:
         wc.close()
+
+
+def test_a_real_flip_of_the_grasp_the_model_scored(tmp_path, monkeypatch):
+    """No stand-in grasp check: the grasp is scored on the fitted model (the Rubik's cube, 5.7 cm,
+    fits the hand), passes the threshold, and the random policy flips it at the first offer."""
+    from actnerf_lite.sim.workcell import Workcell
+
+    flipped, real_flip = [], Workcell.flip
+
+    def recording_flip(self, grasp=None):  # the workcell's own flip, noting the grasp it was given
+        flipped.append(grasp)
+        return real_flip(self, grasp)
+
+    monkeypatch.setattr(Workcell, "flip", recording_flip)
+    loop = ActiveLearningLoop(tiny(policy="random", flip=True, iterations=1), tmp_path / "f")
+    try:
+        loop.start()
+        rec = loop.step()
+        T_true = loop.truth.object_pose()
+    finally:
+        loop.close()
+    grasp = rec["grasp"]
+    assert grasp["flip_possible"] and grasp["score"] >= grasp["threshold"], grasp
+    assert rec["kind"] == "flip" and rec["flip"]["executed"], rec["flip"]
+    assert rec["flips_done"] == 1 == loop.flips_done
+    assert len(flipped) == 1 and flipped[0] is not None  # the model's grasp, not the workcell's default
+    assert T_true[2, 2] < -0.9  # the simulator's truth: turned over
 
 
 def _always_the_default_grasp(loop):
