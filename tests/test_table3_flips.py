@@ -13,7 +13,7 @@ import pytest
 
 from actnerf_lite.cameras import project_points
 from actnerf_lite.configs import RecoveryConfig, Table3Config
-from actnerf_lite.experiments import TABLE3_RUNS, TABLE_ROWS, real_flip_case, table3, workcell_intrinsics
+from actnerf_lite.experiments import TABLE3_RUNS, TABLE_ROWS, TIGHT, real_flip_case, table3, workcell_intrinsics
 from actnerf_lite.objects import load_object
 
 
@@ -75,6 +75,15 @@ def test_table3_from_real_flips_resumes_and_matches_ray(tmp_path):
     assert _case(ray_dir, 1) == _case(folder, 1)
     hits = lambda out: [(r["optimiser"], r["images"], r["tight_pct"], r["loose_pct"]) for r in out["rows"]]  # noqa: E731
     assert hits(out3) == hits(out2)
+    # accuracy: the multi-image Combined recovery of each real flip lands within the paper's tight
+    # bound (2 deg / 5 mm; a flip of the cube lands ~2.3 deg / 3.3 mm off, so the loose bound would
+    # pass the intended pose itself, and a reversed correction too) and well closer than it started
+    for index in (0, 1):
+        case = _case(folder, index)
+        comb = case["results"]["multi"]["combined"]
+        assert comb["tight"] and comb["rot_deg"] < TIGHT[0] and comb["trans_mm"] < 1000 * TIGHT[1], comb
+        assert comb["rot_deg"] < 0.6 * case["start_rot_deg"], (comb, case["start_rot_deg"])
+        assert comb["trans_mm"] < 0.6 * case["start_trans_mm"], (comb, case["start_trans_mm"])
 
     # tabulating only: a partial table says so; an empty folder is a clear error
     part = table3(("rubiks",), replace(cfg, n_cases=3, run_missing=False), tmp_path / "serial", progress=False)
