@@ -57,7 +57,7 @@ def first_difference(a, b, path: str = "") -> str | None:
             if d:
                 return d
         return None
-    if isinstance(a, list):
+    if isinstance(a, (list, tuple)):
         if len(a) != len(b):
             return f"{path}: {len(a)} vs {len(b)} entries"
         for i, (x, y) in enumerate(zip(a, b)):
