@@ -72,28 +72,16 @@ def test_unknown_pixels_carve_nothing_and_give_no_rays():
     assert len(pool) == len(full) - 64  # the 8 x 8 unknown pixels all pass through the cube
 
 
-def _occluded_run(tmp_path, name: str, occluder: bool, handling: bool = True, iterations: int = 3):
-    from unittest import mock
-
-    from actnerf_lite import loop as loop_module
+def _occluded_run(tmp_path, name: str, iterations: int = 3):
+    """A run whose captures, from iteration 2 on, have the other arm between camera and box."""
     from actnerf_lite.sim.trials import occluding_captures
 
     cfg = replace(LoopConfig(), object="cheezit", flip=False, iterations=iterations, eval_every=1, seed=0)
     loop = ActiveLearningLoop(cfg, tmp_path / name)
-    patches = [] if handling else [
-        mock.patch.object(type(loop.wc), "robot_pixels", lambda self, cap: np.zeros(cap.seg.shape, bool)),
-        mock.patch.object(loop_module, "GUARD_DROP_DB", float("inf"))]
     try:
-        for p in patches:
-            p.start()
-        if occluder:
-            with occluding_captures(loop.wc, lambda: loop.iteration + 1 >= 2):
-                loop.run()
-        else:
+        with occluding_captures(loop.wc, lambda: loop.iteration + 1 >= 2):
             loop.run()
     finally:
-        for p in patches:
-            p.stop()
         loop.close()
     return loop.records
 
@@ -104,7 +92,7 @@ def test_captures_behind_the_other_arm_no_longer_lower_validation_psnr(tmp_path)
     of them, and its validation PSNR never falls more than 1 dB below its value before the occluder
     came (``benchmarks/occlusion_fixture.py`` measures the same at full size, with and without the
     handling)."""
-    occluded = _occluded_run(tmp_path, "occluded", occluder=True)
+    occluded = _occluded_run(tmp_path, "occluded")
     aside = [a for r in occluded for a in r.get("set_aside", [])]
     assert aside and all(a["reason"] == "occluded" and a["hidden_share"] > 0.15 for a in aside)
     assert all(r["views"] == occluded[1]["views"] for r in occluded[2:]), "no occluded capture was fused"
