@@ -56,18 +56,18 @@ class FitConfig:
     carve_votes: int = 2  # views that must see a cell as background before it is carved empty
     warmup_steps: int = 30  # steps after each space carving before the occupancy follows the density
     occupancy_every: int = 16  # refresh the occupancy grid every this many steps
-    #: Adam learning rate of the pose groups' corrections (actnerf_lite.pose_refinement; metres and
+    #: Adam learning rate of the pose groups' corrections (actnerf_lite.nerf.pose_refinement; metres and
     #: radians, decayed like ``lr``); 0 keeps every view at its stored pose
     pose_lr: float = 1e-3
 
 
-#: The view-selection policies (:func:`actnerf_lite.policies.make_policy`): ours (paper IV-C), the
+#: The view-selection policies (:func:`actnerf_lite.active.policies.make_policy`): ours (paper IV-C), the
 #: random and furthest baselines, ActiveNeRF (Pan et al., ECCV 2022; its own learner) and
 #: FisherRF (Jiang et al., ECCV 2024).
 POLICY_NAMES: tuple[str, ...] = ("ours", "random", "furthest", "activenerf", "fisherrf")
-#: The uncertainty measures (paper eq. 3-5 and Table II; see :mod:`actnerf_lite.uncertainty`).
+#: The uncertainty measures (paper eq. 3-5 and Table II; see :mod:`actnerf_lite.nerf.uncertainty`).
 MEASURES: tuple[str, ...] = ("rgb", "depth", "entropy", "epistemic", "total")
-#: The planner's local refinements (see :mod:`actnerf_lite.planning`).
+#: The planner's local refinements (see :mod:`actnerf_lite.active.planning`).
 REFINEMENTS: tuple[str, ...] = ("pattern", "gradient", "none")
 
 
@@ -102,7 +102,7 @@ class PlannerConfig:
 @dataclass
 class GraspConfig:
     """Grasp generation and scoring for the flip (paper IV-C, eq. 9); the pruning rules of the
-    authors' code are constants of :mod:`actnerf_lite.grasping`."""
+    authors' code are constants of :mod:`actnerf_lite.perception.grasping`."""
 
     # flip_possible when the best G_s reaches this (1/m): e.g. theta 0.2 with an 8 mm depth
     # spread. Not calibrated against flip outcomes (every measured best grasp, G_s 75-270, flipped).
@@ -163,7 +163,7 @@ class RecoveryConfig:
 
 @dataclass
 class Table3Config:
-    """Table III (pose re-acquisition success, :func:`actnerf_lite.experiments.table3`): seeded
+    """Table III (pose re-acquisition success, :func:`actnerf_lite.experiments.table3.table3`): seeded
     post-flip cases per object, recovered with every optimiser, single- and multi-image.
 
     Every case is one file of its object's folder (``<out>/table3_runs``), so a stopped run
@@ -188,7 +188,7 @@ class Table3Config:
 @dataclass
 class SweepConfig:
     """A sweep of active-learning runs for Tables I and II and the budget rows
-    (:mod:`actnerf_lite.tables`): every object x row x seed is one run folder.
+    (:mod:`actnerf_lite.experiments.tables`): every object x row x seed is one run folder.
 
     ``rows``: the policies (Table I, budgets) or the uncertainty measures (Table II); None: all.
     ``use_ray``: send the runs to Ray (``address`` of a running cluster, None: a local one), else
@@ -209,7 +209,7 @@ class SweepConfig:
 @dataclass
 class GSRConfig:
     """Grasp success rate of a run's final model (paper V-C, Fig. 7;
-    :func:`actnerf_lite.gsr.gsr`): seeded placements, pose estimation from a coarse prior, the
+    :func:`actnerf_lite.experiments.gsr.gsr`): seeded placements, pose estimation from a coarse prior, the
     best grasp through the estimate, a lift and a hold."""
 
     n_placements: int = field(default_factory=lambda: fast_or(12, 1))  # per run folder
@@ -249,7 +249,7 @@ class ActiveNeRFConfig:
     beta_init: float = 0.0  # initial variance logit everywhere: beta^2 = softplus(0) + 0.01 = 0.70
     density_weight: float = 0.01  # weight of the mean-density term (ActiveNeRF's w)
     # "stable": each ray's loss weighted by its (detached) variance, the weights detached in it;
-    # "activenerf": the loss as ActiveNeRF's code has it (see actnerf_lite.activenerf)
+    # "activenerf": the loss as ActiveNeRF's code has it (see actnerf_lite.active.activenerf)
     loss: str = "stable"
     # opacity vs mask, as the ensemble trains on segmented views (0: ActiveNeRF's loss alone)
     mask_weight: float = 0.1
@@ -313,7 +313,7 @@ class LoopConfig:
     # (what ActiveNeRF's protocol is given, paper V-B); the run folder ends in _oracle
     oracle_pose: bool = False
     # train one rigid correction of the re-acquired pose with the model after each flip (joint pose
-    # refinement, actnerf_lite.pose_refinement); False (folder suffix _norefine) keeps the
+    # refinement, actnerf_lite.nerf.pose_refinement); False (folder suffix _norefine) keeps the
     # re-acquired pose for good, as the paper does
     refine_pose: bool = True
     # the robot's own flip (ours, random, furthest, FisherRF) waits until the model holds this many
@@ -321,4 +321,5 @@ class LoopConfig:
     # model of the 5 initial views re-acquired a Spam can 3.8 deg off, more than refinement could
     # undo (with 9 views: 1.4 deg, refined to 0.9); ActiveNeRF's external flip keeps its iteration
     min_views_before_flip: int = field(default_factory=lambda: fast_or(9, 0))
-    threads: int | None = None  # torch threads (None: torch's choice; sweeps use 1, see actnerf_lite.sweeps)
+    # torch threads (None: torch's choice; sweeps use 1, see actnerf_lite.experiments.sweeps)
+    threads: int | None = None

@@ -1,4 +1,4 @@
-"""The figures quoted in actnerf_lite/activenerf.py's docstring: ActiveNeRF's loss against the
+"""The figures quoted in actnerf_lite/active/activenerf.py's docstring: ActiveNeRF's loss against the
 kit's "stable" variant and the squared error, and the acquisition's variance floor.
 
     python benchmarks/bench_activenerf_loss.py rubiks cheezit
@@ -20,14 +20,14 @@ import torch
 
 import actnerf_lite  # noqa: F401  (before torch: passive OpenMP waiting)
 from actnerf_lite import geometry as geo
-from actnerf_lite.activenerf import ActiveNeRF
+from actnerf_lite.active.activenerf import ActiveNeRF
 from actnerf_lite.cameras import Intrinsics, rays_from_poses
 from actnerf_lite.configs import ActiveNeRFConfig
-from actnerf_lite.dataset import ViewDataset
-from actnerf_lite.ensemble import FitConfig, NerfEnsemble
-from actnerf_lite.metrics import evaluate_psnr
+from actnerf_lite.nerf.dataset import ViewDataset
+from actnerf_lite.nerf.ensemble import FitConfig, NerfEnsemble
+from actnerf_lite.nerf.metrics import evaluate_psnr
 from actnerf_lite.objects import load_object
-from actnerf_lite.views import GroundTruthRenderer, training_poses, validation_poses
+from actnerf_lite.objects.views import GroundTruthRenderer, training_poses, validation_poses
 
 STEPS, RES, SAMPLES = 300, 24, 32
 

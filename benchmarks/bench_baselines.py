@@ -21,11 +21,11 @@ import numpy as np
 
 import actnerf_lite  # noqa: F401  (before torch: passive OpenMP waiting)
 from actnerf_lite import geometry as geo
-from actnerf_lite import planning as pl
-from actnerf_lite.activenerf import ActiveNeRF, ActiveNeRFPolicy
-from actnerf_lite.fisherrf import FisherRFPolicy
-from actnerf_lite.policies import FurthestPolicy, OursPolicy, RandomPolicy
-from actnerf_lite.training import fit_object
+from actnerf_lite.active import planning as pl
+from actnerf_lite.active.activenerf import ActiveNeRF, ActiveNeRFPolicy
+from actnerf_lite.active.fisherrf import FisherRFPolicy
+from actnerf_lite.active.policies import FurthestPolicy, OursPolicy, RandomPolicy
+from actnerf_lite.nerf.training import fit_object
 
 
 def robot_state() -> pl.RobotState:

@@ -21,14 +21,14 @@ from dataclasses import replace
 import torch
 
 import actnerf_lite  # noqa: F401  (before torch: passive OpenMP waiting)
-from actnerf_lite.activenerf import ActiveNeRF
+from actnerf_lite.active.activenerf import ActiveNeRF
 from actnerf_lite.cameras import Intrinsics
 from actnerf_lite.configs import ActiveNeRFConfig, LoopConfig
-from actnerf_lite.dataset import ViewDataset
-from actnerf_lite.ensemble import NerfEnsemble
-from actnerf_lite.metrics import density_mesh, evaluate_psnr, fscore
+from actnerf_lite.nerf.dataset import ViewDataset
+from actnerf_lite.nerf.ensemble import NerfEnsemble
+from actnerf_lite.nerf.metrics import density_mesh, evaluate_psnr, fscore
 from actnerf_lite.objects import load_object
-from actnerf_lite.views import GroundTruthRenderer, training_poses, validation_poses
+from actnerf_lite.objects.views import GroundTruthRenderer, training_poses, validation_poses
 
 
 def main() -> None:

@@ -19,8 +19,8 @@ from dataclasses import replace
 from pathlib import Path
 
 import actnerf_lite  # noqa: F401  (sets the thread and GL defaults before torch / MuJoCo load)
+from actnerf_lite.active.loop import PHASES, ActiveLearningLoop
 from actnerf_lite.configs import LoopConfig
-from actnerf_lite.loop import PHASES, ActiveLearningLoop
 
 
 def main() -> None:

@@ -37,20 +37,20 @@ import torch
 from scipy.stats import spearmanr
 
 from actnerf_lite import geometry as geo
-from actnerf_lite import planning as pl
-from actnerf_lite import uncertainty as unc
+from actnerf_lite.active import planning as pl
 from actnerf_lite.cameras import Intrinsics
 from actnerf_lite.config import fast_or
 from actnerf_lite.configs import PlannerConfig
+from actnerf_lite.nerf import uncertainty as unc
 from actnerf_lite.progress import track
 
 
 def fitted_model(name: str, view_set: str = "top", seed: int = 0):
     """A ``fit_object(name, view_set)`` ensemble at its defaults and its dataset, cached by settings
     (the model with ``NerfEnsemble.save``, the views as a plain ``.npz``)."""
-    from actnerf_lite.dataset import ViewDataset
-    from actnerf_lite.ensemble import NerfEnsemble
-    from actnerf_lite.training import fit_object
+    from actnerf_lite.nerf.dataset import ViewDataset
+    from actnerf_lite.nerf.ensemble import NerfEnsemble
+    from actnerf_lite.nerf.training import fit_object
 
     cache = Path(os.environ.get("XDG_CACHE_HOME", Path.home() / ".cache")) / "actnerf_lite"
     stem = cache / f"bench_planner_{name}_{view_set}_seed{seed}{'_fast' if fast_or(False, True) else ''}"
@@ -112,7 +112,8 @@ def refinement_stats(action: pl.Action) -> tuple[int, int]:
 
 def grasp_check(ens, wc, repeats: int = 3) -> tuple[object, list[float]]:
     """The loop's grasp check (best grasp the flip planner can execute), timed ``repeats`` times."""
-    from actnerf_lite.grasping import best_grasp, workcell_check
+    from actnerf_lite.perception.grasping import best_grasp
+    from actnerf_lite.robot.flip import workcell_check
 
     secs, result = [], None
     for _ in range(repeats):
@@ -134,7 +135,7 @@ def main() -> None:
     if args.threads:
         torch.set_num_threads(args.threads)
     load_before = os.getloadavg()
-    from actnerf_lite.sim.workcell import Workcell
+    from actnerf_lite.robot.workcell import Workcell
 
     ens, dataset, fit_s = fitted_model(args.object)
     r0 = pl.shell_radius(dataset)

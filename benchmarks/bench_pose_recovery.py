@@ -10,7 +10,7 @@
    errors of the cheezit box (Table III's cases) and a model fitted on views over the whole sphere;
    prints seconds, evaluations, the errors and the tight / loose success of each.
 2. **Grasp success** (target >= 8/10 per box-like object): for each object, a partial model
-   (hemisphere views only, as before a flip), :func:`actnerf_lite.grasping.best_grasp`, then on
+   (hemisphere views only, as before a flip), :func:`actnerf_lite.perception.grasping.best_grasp`, then on
    each of ``--placements`` seeded placements (yaw +-15 deg, offset +-1 cm) the highest-scored
    grasp the flip planner can execute there (``choose_feasible``; ``--no-feasibility``: the
    best-scored one regardless) executed as a flip in the MuJoCo workcell.
@@ -29,12 +29,13 @@ import numpy as np
 
 from actnerf_lite import geometry as geo
 from actnerf_lite.configs import GraspConfig, RecoveryConfig
-from actnerf_lite.ensemble import FitConfig
-from actnerf_lite.experiments import CAPTURE_INTR, LOOSE, TIGHT, post_flip_cases, render_captures, within
-from actnerf_lite.grasping import best_grasp, choose_feasible, workcell_check
-from actnerf_lite.pose_recovery import reacquire
-from actnerf_lite.training import fit_object
-from actnerf_lite.views import GroundTruthRenderer
+from actnerf_lite.experiments.table3 import CAPTURE_INTR, LOOSE, TIGHT, post_flip_cases, render_captures, within
+from actnerf_lite.nerf.ensemble import FitConfig
+from actnerf_lite.nerf.training import fit_object
+from actnerf_lite.objects.views import GroundTruthRenderer
+from actnerf_lite.perception.grasping import best_grasp, choose_feasible
+from actnerf_lite.perception.pose_recovery import reacquire
+from actnerf_lite.robot.flip import workcell_check
 
 PRESETS = {"full": RecoveryConfig, "loop": RecoveryConfig.loop}
 
@@ -76,7 +77,7 @@ def bench_recovery(cases: int, steps: int) -> dict:
 
 
 def bench_grasp(objects: list[str], placements: int, steps: int, feasible: bool = True) -> dict:
-    from actnerf_lite.sim.workcell import Workcell
+    from actnerf_lite.robot.workcell import Workcell
 
     out = {}
     for name in objects:

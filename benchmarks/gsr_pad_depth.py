@@ -16,9 +16,9 @@ import argparse
 from dataclasses import replace
 
 from actnerf_lite.configs import GSRConfig
-from actnerf_lite.grasping import check_pad_depths
-from actnerf_lite.gsr import gsr_table
+from actnerf_lite.experiments.gsr import gsr_table
 from actnerf_lite.objects import OBJECT_NAMES
+from actnerf_lite.perception.grasping import check_pad_depths
 
 
 def main(argv: list[str] | None = None) -> dict:

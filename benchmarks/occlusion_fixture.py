@@ -1,5 +1,5 @@
 """The occlusion fixture: a run whose captures, from one iteration on, are taken with the other arm
-placed between the camera and the object (``actnerf_lite.sim.trials.occluding_captures``).
+placed between the camera and the object (``actnerf_lite.robot.trials.occluding_captures``).
 
 Three runs of the same seed: no occluder; the occluder with the kit's occlusion handling (unknown
 pixels, captures set aside, the collapse guard); the occluder with that handling switched off (every
@@ -20,10 +20,10 @@ from unittest import mock
 
 import numpy as np
 
-from actnerf_lite import loop as loop_module
+from actnerf_lite.active import loop as loop_module
+from actnerf_lite.active.loop import ActiveLearningLoop
 from actnerf_lite.configs import LoopConfig
-from actnerf_lite.loop import ActiveLearningLoop
-from actnerf_lite.sim.trials import occluding_captures
+from actnerf_lite.robot.trials import occluding_captures
 
 
 def run_variant(cfg: LoopConfig, out: Path, occluder: bool, handling: bool, from_iteration: int,

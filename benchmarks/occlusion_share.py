@@ -14,7 +14,7 @@ captures set aside.
 ``--replay`` needs no captures: it takes the chosen view of every iteration recorded in the
 ``iterations.jsonl`` of a folder's ``*_flip_s<seed>`` runs again in the workcell (the object upright
 before the run's flip, turned over after it, as the external flip puts it), labels it with
-:mod:`actnerf_lite.occlusion` and counts the captures in which the robot hides part of the object
+:mod:`actnerf_lite.perception.occlusion` and counts the captures in which the robot hides part of the object
 (against the simulator's object mask) and those the loop would now set aside.
 """
 from __future__ import annotations
@@ -48,8 +48,8 @@ def replay_counts(folder: Path) -> dict:
 
     from actnerf_lite import geometry as geo
     from actnerf_lite.objects import load_object
-    from actnerf_lite.occlusion import MAX_HIDDEN_SHARE, hidden_share, unknown_pixels
-    from actnerf_lite.sim.workcell import Workcell
+    from actnerf_lite.perception.occlusion import MAX_HIDDEN_SHARE, hidden_share, unknown_pixels
+    from actnerf_lite.robot.workcell import Workcell
 
     cfg = json.loads((folder / "config.json").read_text())["loop"]
     obj = load_object(cfg["object"])
@@ -102,9 +102,9 @@ def main() -> None:
     roots = [Path(r) for r in a.roots]
     if a.run_table1_flip_seed is not None:
         from actnerf_lite.configs import POLICY_NAMES, LoopConfig
+        from actnerf_lite.experiments.sweeps import run_many
+        from actnerf_lite.experiments.tables import section_configs
         from actnerf_lite.objects import OBJECT_NAMES
-        from actnerf_lite.sweeps import run_many
-        from actnerf_lite.tables import section_configs
 
         out = Path(a.ray or "results_occlusion") / "runs"
         cfgs = section_configs("iterations_flip", OBJECT_NAMES, POLICY_NAMES, [a.run_table1_flip_seed],

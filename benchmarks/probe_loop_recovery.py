@@ -5,7 +5,7 @@
 RUN_FOLDER is a finished ``python -m actnerf_lite run`` folder with a flip (it needs the full folder:
 ``before_flip.pt``, ``captures/recovery.jsonl`` and ``episode.npz``). Takes the model as it was at
 the flip and the four recovery captures the run re-acquired from, reads the true post-flip pose
-from the replay, and re-runs :func:`actnerf_lite.pose_recovery.reacquire` from ``--starts`` seeded
+from the replay, and re-runs :func:`actnerf_lite.perception.pose_recovery.reacquire` from ``--starts`` seeded
 starts 8 deg / 15 mm off the truth with the loop's preset, the full Table III protocol and larger
 pixel budgets. Prints the loss at the true pose (with the loop's preset) and, for each setting,
 the true rotation / position errors and the loss per image reached. A loss below the truth's says
@@ -34,10 +34,10 @@ def main() -> None:
     from scipy.spatial.transform import Rotation
 
     from actnerf_lite.configs import RecoveryConfig
-    from actnerf_lite.ensemble import NerfEnsemble
-    from actnerf_lite.pose_recovery import pose_loss, reacquire
-    from actnerf_lite.sim.truth import Truth
-    from actnerf_lite.sim.workcell import Workcell
+    from actnerf_lite.nerf.ensemble import NerfEnsemble
+    from actnerf_lite.perception.pose_recovery import pose_loss, reacquire
+    from actnerf_lite.robot.truth import Truth
+    from actnerf_lite.robot.workcell import Workcell
 
     run = args.run
     for f in ("config.json", "before_flip.pt", "episode.npz", "captures/recovery.jsonl"):

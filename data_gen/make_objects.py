@@ -19,7 +19,7 @@ from PIL import Image  # noqa: E402
 
 from actnerf_lite.cameras import Intrinsics  # noqa: E402
 from actnerf_lite.objects import OBJECT_NAMES, load_object  # noqa: E402
-from actnerf_lite.views import GroundTruthRenderer, canonical_poses  # noqa: E402
+from actnerf_lite.objects.views import GroundTruthRenderer, canonical_poses  # noqa: E402
 
 
 def make_objects(out: Path, names: list[str], image_size: int) -> list[Path]:

@@ -5,7 +5,7 @@
 Writes ``DIR/<name>.npz`` (``rgb`` uint8 (n, H, W, 3), ``depth`` along the ray in metres (0 off the
 object), ``mask``, ``poses`` camera-to-object, ``exposed`` (camera above the centre), ``intr`` =
 width, height, fovy) and ``DIR/<name>.png`` (the views in a grid). Read them back with
-``actnerf_lite.views.GroundTruthViews.load``. Deterministic.
+``actnerf_lite.objects.views.GroundTruthViews.load``. Deterministic.
 """
 from __future__ import annotations
 
@@ -20,7 +20,7 @@ from PIL import Image  # noqa: E402
 from actnerf_lite.cameras import Intrinsics  # noqa: E402
 from actnerf_lite.config import fast_or  # noqa: E402
 from actnerf_lite.objects import OBJECT_NAMES, load_object  # noqa: E402
-from actnerf_lite.views import GroundTruthRenderer, exposed_mask, validation_poses  # noqa: E402
+from actnerf_lite.objects.views import GroundTruthRenderer, exposed_mask, validation_poses  # noqa: E402
 
 
 def make_validation_views(out: Path, names: list[str], n: int, image_size: int) -> list[Path]:

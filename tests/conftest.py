@@ -12,8 +12,8 @@ def rubiks_sphere():
     """A small, well-fitted Rubik's cube ensemble trained on views from all around (shared by the
     grasping and pose-recovery tests)."""
     from actnerf_lite.config import torch_threads
-    from actnerf_lite.ensemble import FitConfig
-    from actnerf_lite.training import fit_object
+    from actnerf_lite.nerf.ensemble import FitConfig
+    from actnerf_lite.nerf.training import fit_object
 
     with torch_threads(1):
         run = fit_object("rubiks", view_set="sphere", n_views=16, image_size=32, members=3, steps=120, progress=False,

@@ -8,14 +8,14 @@ import pytest
 import torch
 
 from actnerf_lite import geometry as geo
-from actnerf_lite import planning as pl
-from actnerf_lite.activenerf import ActiveNeRF, ActiveNeRFPolicy, expected_variance_reduction
+from actnerf_lite.active import planning as pl
+from actnerf_lite.active.activenerf import ActiveNeRF, ActiveNeRFPolicy, expected_variance_reduction
 from actnerf_lite.cameras import Intrinsics
 from actnerf_lite.configs import AcquisitionConfig, ActiveNeRFConfig, PlannerConfig
-from actnerf_lite.dataset import ViewDataset
+from actnerf_lite.nerf.dataset import ViewDataset
+from actnerf_lite.nerf.training import nearest_view_angle_deg
 from actnerf_lite.objects import load_object
-from actnerf_lite.training import nearest_view_angle_deg
-from actnerf_lite.views import GroundTruthRenderer, training_poses, validation_poses
+from actnerf_lite.objects.views import GroundTruthRenderer, training_poses, validation_poses
 
 H = 0.1  # half size of the test cube (m)
 N = 16  # samples per ray
@@ -222,7 +222,7 @@ def test_policy_flip_protocol_and_bad_model(top_views):
     assert policy.flip_at_iteration == 10 and policy.flip_due(10) and not policy.flip_due(9)
     assert policy.learner == "activenerf"
     obj, intr, ds = top_views
-    from actnerf_lite.ensemble import NerfEnsemble
+    from actnerf_lite.nerf.ensemble import NerfEnsemble
 
     ens = NerfEnsemble(obj.box_half_size, 2, 8, device="cpu")
     ens.total_steps = 1

@@ -126,7 +126,7 @@ CHILD = """
 import sys
 from actnerf_lite.config import torch_threads
 from actnerf_lite.configs import LoopConfig
-from actnerf_lite.loop import ActiveLearningLoop
+from actnerf_lite.active.loop import ActiveLearningLoop
 cfg = LoopConfig(object="rubiks", policy="random", flip=False, iterations=3, image_size=32, members=3,
                  initial_steps=30, steps_per_iteration=8, eval_every=0, n_validation=6, masks="sim", threads=1)
 loop = ActiveLearningLoop(cfg, sys.argv[1])

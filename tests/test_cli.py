@@ -41,10 +41,10 @@ class Stop(ValueError):
 
 def test_the_flags_reach_the_loop_and_the_fit_and_a_mesh_in_other_units_asks_for_size(tmp_path, monkeypatch,
                                                                                          capsys):
-    import actnerf_lite.loop
-    import actnerf_lite.training
+    import actnerf_lite.active.loop
+    import actnerf_lite.nerf.training
+    from actnerf_lite.active.loop import default_run_dir
     from actnerf_lite.configs import LoopConfig
-    from actnerf_lite.loop import default_run_dir
     from actnerf_lite.objects import load_object
 
     seen = {}
@@ -57,8 +57,8 @@ def test_the_flags_reach_the_loop_and_the_fit_and_a_mesh_in_other_units_asks_for
         seen["fit"] = (obj, kw)
         raise Stop("stopped")
 
-    monkeypatch.setattr(actnerf_lite.loop, "ActiveLearningLoop", loop)
-    monkeypatch.setattr(actnerf_lite.training, "fit_object", fit_object)
+    monkeypatch.setattr(actnerf_lite.active.loop, "ActiveLearningLoop", loop)
+    monkeypatch.setattr(actnerf_lite.nerf.training, "fit_object", fit_object)
     mesh = str(load_object("spam", size=15.0).export(tmp_path / "huge"))  # a 15 cm can written in centimetres
     for command in ("run", "fit"):
         assert main([command, "--object", mesh, "--out", str(tmp_path / "r")]) == 2
@@ -78,8 +78,8 @@ def test_the_flags_reach_the_loop_and_the_fit_and_a_mesh_in_other_units_asks_for
 def test_counts_and_sizes_are_checked_with_messages_that_match_the_rule():
     from dataclasses import replace
 
+    from actnerf_lite.active.loop import check_config
     from actnerf_lite.configs import LoopConfig
-    from actnerf_lite.loop import check_config
 
     cfg = LoopConfig()
     assert check_config(replace(cfg, iterations=0)).iterations == 0  # the start alone is a run

@@ -9,7 +9,7 @@ import pytest
 import torch
 
 from actnerf_lite.configs import LoopConfig
-from actnerf_lite.pose_refinement import GroupCorrections
+from actnerf_lite.nerf.pose_refinement import GroupCorrections
 from actnerf_lite.seeding import STREAMS, run_streams
 
 
@@ -68,7 +68,7 @@ def _offer_a_flip_at_once(real_check):
     """The real grasp check (its score stays in the records), offering the default grasp's flip
     when no grasp passes yet, so that a short segment goes through a flip."""
     def check(loop):
-        from actnerf_lite.sim.flip import default_grasp, intended_flip_pose
+        from actnerf_lite.robot.flip import default_grasp, intended_flip_pose
 
         grasp, pose, info = real_check(loop)
         if pose is None:
@@ -80,7 +80,7 @@ def _offer_a_flip_at_once(real_check):
 
 
 def _run_segment(cfg: LoopConfig, out) -> list[dict]:
-    from actnerf_lite.loop import ActiveLearningLoop
+    from actnerf_lite.active.loop import ActiveLearningLoop
 
     loop = ActiveLearningLoop(cfg, out)
     try:
@@ -105,7 +105,7 @@ def test_full_size_run_through_the_flip_is_identical_beside_a_busy_cpu(tmp_path,
     """Full size (64 px, 5 members, the real steps and candidate counts): the start, the flip at
     iteration 1 and two iterations after it, once alone and once beside a process spinning on a
     core; the records (and the final metrics) must be equal to the bit."""
-    from actnerf_lite.loop import ActiveLearningLoop
+    from actnerf_lite.active.loop import ActiveLearningLoop
 
     monkeypatch.delenv("ACTNERF_FAST", raising=False)
     monkeypatch.setattr(ActiveLearningLoop, "_grasp_check", _offer_a_flip_at_once(ActiveLearningLoop._grasp_check))
@@ -126,7 +126,7 @@ def test_full_size_run_through_the_flip_is_identical_beside_a_busy_cpu(tmp_path,
 @pytest.mark.parametrize("policy", ["ours", "random", "furthest", "activenerf", "fisherrf"])
 def test_every_policy_gives_the_same_records_beside_a_busy_cpu(tmp_path, monkeypatch, policy):
     """Each policy, small sizes, through its flip (the robot's own, or ActiveNeRF's external one)."""
-    from actnerf_lite.loop import ActiveLearningLoop
+    from actnerf_lite.active.loop import ActiveLearningLoop
 
     monkeypatch.setattr(ActiveLearningLoop, "_grasp_check", _offer_a_flip_at_once(ActiveLearningLoop._grasp_check))
     cfg = LoopConfig(object="rubiks", policy=policy, flip=True, iterations=2, image_size=32, members=3,

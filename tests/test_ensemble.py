@@ -14,13 +14,13 @@ import torch
 
 from actnerf_lite.__main__ import main
 from actnerf_lite.cameras import Intrinsics
-from actnerf_lite.dataset import ViewDataset
-from actnerf_lite.ensemble import FitConfig, NerfEnsemble, carve_occupancy
 from actnerf_lite.geometry import hemisphere_fibonacci, look_at
-from actnerf_lite.metrics import density_mesh, evaluate_psnr, fscore, psnr
+from actnerf_lite.nerf.dataset import ViewDataset
+from actnerf_lite.nerf.ensemble import FitConfig, NerfEnsemble, carve_occupancy
+from actnerf_lite.nerf.metrics import density_mesh, evaluate_psnr, fscore, psnr
+from actnerf_lite.nerf.training import fit_object, nearest_view_angle_deg
 from actnerf_lite.objects import load_object
-from actnerf_lite.training import fit_object, nearest_view_angle_deg
-from actnerf_lite.views import GroundTruthRenderer, validation_poses
+from actnerf_lite.objects.views import GroundTruthRenderer, validation_poses
 
 #: Small, quick training settings for the tests below (occupancy refreshed often, so that the
 #: persistence tests cross several refreshes).

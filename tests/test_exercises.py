@@ -9,8 +9,8 @@ import pytest
 import torch
 from scipy.spatial.transform import Rotation
 
-from actnerf_lite import exercises as ex
-from actnerf_lite.exercises import EXERCISES, CheckFailed
+from actnerf_lite.teach import exercises as ex
+from actnerf_lite.teach.exercises import EXERCISES, CheckFailed
 
 
 # ------------------------------------------------------------------ deliberately wrong answers
@@ -387,7 +387,7 @@ def test_at_least_two_exercises_per_notebook():
 def test_furthest_order_by_mean_angle():
     """Seen: +z and +x. Mean angles (closed form): -z 135, (-1, -1, -1) arccos(-1/sqrt 3) = 125.3,
     +y 90, (+x+z)/sqrt 2 45 deg; a tie (+y twice) stays in sample order."""
-    from actnerf_lite.policies import furthest_order
+    from actnerf_lite.active.policies import furthest_order
 
     seen = np.array([[0.0, 0.0, 1.0], [2.0, 0.0, 0.0]])  # lengths do not matter
     cand = np.array([[1.0, 0.0, 1.0], [0.0, 1.0, 0.0], [0.0, 0.0, -1.0], [-1.0, -1.0, -1.0], [0.0, 3.0, 0.0]])
@@ -395,7 +395,7 @@ def test_furthest_order_by_mean_angle():
 
 
 def test_within_budget_stops_before_and_lands_exactly():
-    from actnerf_lite.planning import within_budget
+    from actnerf_lite.active.planning import within_budget
 
     assert within_budget(1.5, 0.5, 2.0)  # lands exactly on the budget: taken
     assert not within_budget(1.5, 0.5 + 1e-9, 2.0)

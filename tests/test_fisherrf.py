@@ -6,20 +6,20 @@ import pytest
 import torch
 
 from actnerf_lite import geometry as geo
-from actnerf_lite import planning as pl
-from actnerf_lite.cameras import Intrinsics, rays_from_poses
-from actnerf_lite.configs import AcquisitionConfig
-from actnerf_lite.fields import VoxelEnsembleField, trilinear
-from actnerf_lite.fisherrf import (
+from actnerf_lite.active import planning as pl
+from actnerf_lite.active.fisherrf import (
     FisherRFPolicy,
     corner_weights,
     fisher_diagonal,
     information_gain,
     ray_fisher,
 )
-from actnerf_lite.policies import RandomPolicy
-from actnerf_lite.rendering import render_rays
-from actnerf_lite.training import fit_object
+from actnerf_lite.active.policies import RandomPolicy
+from actnerf_lite.cameras import Intrinsics, rays_from_poses
+from actnerf_lite.configs import AcquisitionConfig
+from actnerf_lite.nerf.fields import VoxelEnsembleField, trilinear
+from actnerf_lite.nerf.rendering import render_rays
+from actnerf_lite.nerf.training import fit_object
 
 RES, H, N = 6, 0.1, 12
 
@@ -158,7 +158,7 @@ def test_policy_flips_whenever_a_flip_is_offered(top_run):
 
 
 def test_bad_inputs(top_run, tiny_field):
-    from actnerf_lite.dataset import ViewDataset
+    from actnerf_lite.nerf.dataset import ViewDataset
 
     with pytest.raises(ValueError, match="dataset is empty"):
         FisherRFPolicy(config=CFG).choose(top_run.ensemble, ViewDataset(), fake_state(), top_run.intr,

@@ -10,11 +10,12 @@ import pytest
 from scipy.spatial.transform import Rotation
 
 from actnerf_lite import geometry as geo
-from actnerf_lite.sim.arms import MAX_OPENING_M
-from actnerf_lite.sim.flip import FlipPlanner, Grasp, default_grasp, intended_flip_pose
-from actnerf_lite.sim.scene import Layout
-from actnerf_lite.sim.truth import Truth
-from actnerf_lite.sim.workcell import Workcell
+from actnerf_lite.constants import MAX_OPENING_M
+from actnerf_lite.perception.grasps import Grasp
+from actnerf_lite.robot.flip import FlipPlanner, default_grasp, intended_flip_pose
+from actnerf_lite.robot.scene import Layout
+from actnerf_lite.robot.truth import Truth
+from actnerf_lite.robot.workcell import Workcell
 
 #: 180 degrees about the object's own y / x axis, in the object frame.
 TURN_Y = np.diag([-1.0, 1.0, -1.0])

@@ -9,7 +9,7 @@ import pytest
 import torch
 
 from actnerf_lite.configs import GraspConfig
-from actnerf_lite.grasping import (
+from actnerf_lite.perception.grasping import (
     MIN_OPACITY,
     GraspCandidate,
     PointCloud,
@@ -19,9 +19,9 @@ from actnerf_lite.grasping import (
     grasp_score,
     measure_patches,
     prune,
-    workcell_check,
 )
-from actnerf_lite.sim.workcell import Workcell
+from actnerf_lite.robot.flip import workcell_check
+from actnerf_lite.robot.workcell import Workcell
 
 
 @pytest.fixture(scope="module")

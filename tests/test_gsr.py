@@ -13,13 +13,13 @@ import numpy as np
 import pytest
 
 from actnerf_lite.configs import GSRConfig, LoopConfig
-from actnerf_lite.experiments import TABLES
-from actnerf_lite.grasping import best_grasp, gravity_rotation
-from actnerf_lite.gsr import OUTCOMES, graspable_faces, gsr, gsr_table, placements
+from actnerf_lite.constants import MIN_GRASP_HEIGHT_M
+from actnerf_lite.experiments.gsr import OUTCOMES, graspable_faces, gsr, gsr_table, placements
+from actnerf_lite.experiments.protocols import LOOSE
+from actnerf_lite.experiments.table3 import TABLES
 from actnerf_lite.objects import load_object
-from actnerf_lite.protocols import LOOSE
-from actnerf_lite.sim.flip import MIN_GRASP_HEIGHT_M
-from actnerf_lite.sim.workcell import resting_pose
+from actnerf_lite.perception.grasping import best_grasp, gravity_rotation
+from actnerf_lite.robot.workcell import resting_pose
 
 REPO = Path(__file__).resolve().parents[1]
 
@@ -28,8 +28,8 @@ REPO = Path(__file__).resolve().parents[1]
 def spam_run():
     """A small Spam-can model fitted on views from all around."""
     from actnerf_lite.config import torch_threads
-    from actnerf_lite.ensemble import FitConfig
-    from actnerf_lite.training import fit_object
+    from actnerf_lite.nerf.ensemble import FitConfig
+    from actnerf_lite.nerf.training import fit_object
 
     with torch_threads(1):
         run = fit_object("spam", view_set="sphere", n_views=16, image_size=32, members=3, steps=120, progress=False,
@@ -134,10 +134,10 @@ def test_gsr_runs_the_whole_chain_on_one_placement(run_folder, tmp_path):
 def test_a_graspable_placement_is_estimated_grasped_lifted_and_held(spam_run):
     """The chain on a placement the hand can take (upside down: 5.1 cm across): lifted and held on
     the simulator's truth (every one of 6 seeded upright / upside-down placements of this model is)."""
-    from actnerf_lite.gsr import attempt
+    from actnerf_lite.experiments.gsr import attempt
     from actnerf_lite.objects import OBJECT_NAMES
-    from actnerf_lite.sim.flip import LIFT_M
-    from actnerf_lite.sim.workcell import Workcell
+    from actnerf_lite.robot.flip import LIFT_M
+    from actnerf_lite.robot.workcell import Workcell
 
     cfg = GSRConfig(n_hypotheses=3, n_refine=1)
     place = placements(spam_run.obj, replace(cfg, n_placements=2), seed=1000 * OBJECT_NAMES.index("spam"))[1]
@@ -158,9 +158,9 @@ def test_measured_runs_are_read_back_and_tabulated_without_running(run_folder, t
 
     import torch
 
-    from actnerf_lite import gsr as gsr_module
     from actnerf_lite.__main__ import main
-    from actnerf_lite.ensemble import NerfEnsemble
+    from actnerf_lite.experiments import gsr as gsr_module
+    from actnerf_lite.nerf.ensemble import NerfEnsemble
 
     calls = []
 
@@ -202,7 +202,7 @@ def test_measured_runs_are_read_back_and_tabulated_without_running(run_folder, t
 
 
 def test_each_run_variant_is_its_own_row(tmp_path):
-    from actnerf_lite.gsr import run_label
+    from actnerf_lite.experiments.gsr import run_label
 
     def label(**kw) -> str:
         folder = tmp_path / str(len(list(tmp_path.iterdir())))
@@ -218,7 +218,7 @@ def test_each_run_variant_is_its_own_row(tmp_path):
 def test_pad_depth_benchmark_grasps_at_the_asked_depths(run_folder, tmp_path, monkeypatch):
     import importlib.util
 
-    from actnerf_lite import grasping
+    from actnerf_lite.perception import grasping
 
     spec = importlib.util.spec_from_file_location("gsr_pad_depth", REPO / "benchmarks" / "gsr_pad_depth.py")
     bench = importlib.util.module_from_spec(spec)

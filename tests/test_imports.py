@@ -1,5 +1,6 @@
-"""Package structure: no import cycle (imports inside functions included), every module imports on
-its own, and the flip builds on the workcell's public primitives only."""
+"""Package structure: imports run only down the stage order (imports inside functions included), no
+import cycle, every module imports on its own, and the flip builds on the workcell's public
+primitives only."""
 from __future__ import annotations
 
 import ast
@@ -56,9 +57,48 @@ def find_cycle(graph: dict[str, set[str]]) -> list[str] | None:
     return None
 
 
+#: The stages, lowest first: a module may import its own stage and the ones before it. "core" is the
+#: package's top-level modules (geometry, cameras, configs, seeds, constants, run folders, plots).
+STAGES = ("core", "objects", "nerf", "perception", "robot", "active", "experiments", "teach", "commands")
+
+
+def stage_of(module: str) -> str:
+    """The stage a module belongs to: its subpackage, "core" for a top-level module, "commands" for
+    the ``python -m`` entry point."""
+    parts = module.split(".")
+    if module == "actnerf_lite.__main__":
+        return "commands"
+    return parts[1] if len(parts) > 2 or (len(parts) == 2 and parts[1] in STAGES) else "core"
+
+
+def imports_up_the_stages(graph: dict[str, set[str]]) -> list[str]:
+    """Every import from a lower stage into a higher one, as "importer -> imported"."""
+    return sorted(f"{m} -> {d}" for m, deps in graph.items() if m != "actnerf_lite" for d in deps
+                  if STAGES.index(stage_of(d)) > STAGES.index(stage_of(m)))
+
+
+def test_imports_run_only_down_the_stage_order():
+    graph = module_imports()
+    assert {stage_of(m) for m in graph} == set(STAGES), "every stage has modules, and no module is outside them"
+    assert stage_of("actnerf_lite.nerf.ensemble") == "nerf" and stage_of("actnerf_lite.geometry") == "core"
+    assert imports_up_the_stages(graph) == []
+    # the checker sees an upward import when there is one
+    bad = dict(graph)
+    bad["actnerf_lite.nerf.ensemble"] = graph["actnerf_lite.nerf.ensemble"] | {"actnerf_lite.active.loop"}
+    assert imports_up_the_stages(bad) == ["actnerf_lite.nerf.ensemble -> actnerf_lite.active.loop"]
+
+
+def test_perception_does_not_import_the_simulator():
+    graph = module_imports()
+    perception = [m for m in graph if stage_of(m) == "perception"]
+    assert "actnerf_lite.perception.grasping" in perception
+    for m in perception:
+        assert not any(d.startswith("actnerf_lite.robot") for d in graph[m]), m
+
+
 def test_no_import_cycle_in_the_package():
     graph = module_imports()
-    assert "actnerf_lite.sim.scene" in graph["actnerf_lite.sim.workcell"]
+    assert "actnerf_lite.robot.scene" in graph["actnerf_lite.robot.workcell"]
     assert find_cycle(graph) is None, " -> ".join(find_cycle(graph))
     assert find_cycle({"a": {"b"}, "b": {"c"}, "c": {"a"}}) == ["a", "b", "c", "a"]  # the finder finds one
 
@@ -83,7 +123,7 @@ print(json.dumps(failed))
 
 def test_every_module_imports_first_and_alone():
     names = sorted(module_imports())
-    assert len(names) > 40 and "actnerf_lite.sim.flip" in names and "actnerf_lite.commands.run" in names
+    assert len(names) > 40 and "actnerf_lite.robot.flip" in names and "actnerf_lite.commands.run" in names
     env = dict(os.environ, PYTHONPATH=str(ROOT.parent) + os.pathsep + os.environ.get("PYTHONPATH", ""))
     out = subprocess.run([sys.executable, "-c", IMPORT_EACH, json.dumps(names)], capture_output=True, text=True,
                          env=env, cwd=ROOT.parent, timeout=600)
@@ -93,7 +133,7 @@ def test_every_module_imports_first_and_alone():
 
 
 def test_flip_uses_only_the_workcells_public_primitives():
-    tree = ast.parse((ROOT / "sim" / "flip.py").read_text())
+    tree = ast.parse((ROOT / "robot" / "flip.py").read_text())
     private = []
     for node in ast.walk(tree):
         if isinstance(node, ast.Attribute) and node.attr.startswith("_"):
@@ -104,7 +144,7 @@ def test_flip_uses_only_the_workcells_public_primitives():
                 private.append(node.attr)
     assert private == []
     graph = module_imports()
-    assert "actnerf_lite.sim.workcell" not in graph["actnerf_lite.sim.flip"]
-    workcell_top = ast.parse((ROOT / "sim" / "workcell.py").read_text()).body
+    assert "actnerf_lite.robot.workcell" not in graph["actnerf_lite.robot.flip"]
+    workcell_top = ast.parse((ROOT / "robot" / "workcell.py").read_text()).body
     top_imports = {n.module for n in workcell_top if isinstance(n, ast.ImportFrom)}
-    assert "actnerf_lite.sim.flip" not in top_imports
+    assert "actnerf_lite.robot.flip" not in top_imports

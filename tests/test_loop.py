@@ -11,8 +11,8 @@ import numpy as np
 import pytest
 
 from actnerf_lite import geometry as geo
+from actnerf_lite.active.loop import ActiveLearningLoop, default_run_dir, ensure_run, run
 from actnerf_lite.configs import LoopConfig
-from actnerf_lite.loop import ActiveLearningLoop, default_run_dir, ensure_run, run
 from actnerf_lite.runfolder import RunFolder
 
 
@@ -36,8 +36,8 @@ def without_timings(value):
 @pytest.mark.parametrize("policy,flip", [("ours", True), ("random", False), ("furthest", False),
                                          ("activenerf", False), ("fisherrf", True)])
 def test_each_policy_runs_and_writes_its_folder(tmp_path, policy, flip):
-    from actnerf_lite.activenerf import ActiveNeRF
-    from actnerf_lite.replay import load_model
+    from actnerf_lite.active.activenerf import ActiveNeRF
+    from actnerf_lite.active.replay import load_model
 
     cfg = tiny(policy=policy, flip=flip)
     metrics = run(cfg, tmp_path / "r")
@@ -145,12 +145,12 @@ def test_an_unreachable_chosen_pose_falls_back_to_the_next_candidate(tmp_path):
 
 
 def test_the_flip_branch_frame_is_the_pose_the_executed_flip_reaches():
+    from actnerf_lite.active.planning import RobotState, next_action
     from actnerf_lite.configs import PlannerConfig
-    from actnerf_lite.planning import RobotState, next_action
-    from actnerf_lite.sim.flip import default_grasp, intended_flip_pose
-    from actnerf_lite.sim.truth import Truth
-    from actnerf_lite.sim.workcell import Workcell
-    from actnerf_lite.training import fit_object
+    from actnerf_lite.nerf.training import fit_object
+    from actnerf_lite.robot.flip import default_grasp, intended_flip_pose
+    from actnerf_lite.robot.truth import Truth
+    from actnerf_lite.robot.workcell import Workcell
 
     fit = fit_object("cheezit", view_set="top", n_views=10, image_size=32, members=3, steps=60,
                      n_validation=1, progress=False)
@@ -176,7 +176,7 @@ def test_the_flip_branch_frame_is_the_pose_the_executed_flip_reaches():
 def test_a_real_flip_of_the_grasp_the_model_scored(tmp_path, monkeypatch):
     """No stand-in grasp check: the grasp is scored on the fitted model (the Rubik's cube, 5.7 cm,
     fits the hand), passes the threshold, and the random policy flips it at the first offer."""
-    from actnerf_lite.sim.workcell import Workcell
+    from actnerf_lite.robot.workcell import Workcell
 
     flipped, real_flip = [], Workcell.flip
 
@@ -202,7 +202,7 @@ def test_a_real_flip_of_the_grasp_the_model_scored(tmp_path, monkeypatch):
 
 def _always_the_default_grasp(loop):
     """A grasp check that always offers the flip of the workcell's default grasp."""
-    from actnerf_lite.sim.flip import default_grasp, intended_flip_pose
+    from actnerf_lite.robot.flip import default_grasp, intended_flip_pose
 
     grasp = default_grasp(loop.wc.obj, loop.wc.believed_object_pose)
     pose = intended_flip_pose(grasp, loop.wc.believed_object_pose, loop.wc.obj, loop.wc.layout)
@@ -228,7 +228,7 @@ def test_the_underside_is_learned_after_a_flip(tmp_path, monkeypatch):
     assert [r["group"] for r in rows] == [int(r["iteration"] >= 1) for r in rows]
     stored = [np.asarray(r["T_world_cam"]) @ geo.invert(np.asarray(r["T_obj_cam"])) for r in rows if r["group"]]
     assert len(stored) >= 2 and all(np.allclose(B, stored[0], atol=1e-4) for B in stored)
-    from actnerf_lite.ensemble import NerfEnsemble
+    from actnerf_lite.nerf.ensemble import NerfEnsemble
 
     C = NerfEnsemble.load(tmp_path / "u" / "model.pt").pose_corrections.numpy()
     assert C.shape == (2, 4, 4) and not np.allclose(C[1], np.eye(4), atol=1e-5)
@@ -326,9 +326,9 @@ def test_the_oracle_pose_ablation_believes_the_true_pose_after_the_flip(tmp_path
 def test_a_flip_stopped_by_the_guard_withdraws_the_arm_before_the_recovery(tmp_path, monkeypatch):
     """When the touch guard stops the flip's arm (e.g. against the object falling over), the loop
     parks that arm and lets the object settle before it takes the reference of its move checks."""
-    from actnerf_lite.sim.arms import Execution
-    from actnerf_lite.sim.flip import FlipResult, intended_flip_pose
-    from actnerf_lite.sim.workcell import Workcell
+    from actnerf_lite.robot.arms import Execution
+    from actnerf_lite.robot.flip import FlipResult, intended_flip_pose
+    from actnerf_lite.robot.workcell import Workcell
 
     monkeypatch.setattr(ActiveLearningLoop, "_grasp_check", _always_the_default_grasp)
     calls = []

@@ -8,10 +8,10 @@ import pytest
 from actnerf_lite import geometry as geo
 from actnerf_lite.config import fast_or
 from actnerf_lite.objects import OBJECT_NAMES
-from actnerf_lite.sim.arms import PARK, sweep_radii
-from actnerf_lite.sim.trials import move_trials
-from actnerf_lite.sim.truth import Truth
-from actnerf_lite.sim.workcell import Workcell
+from actnerf_lite.robot.arms import PARK, sweep_radii
+from actnerf_lite.robot.trials import move_trials
+from actnerf_lite.robot.truth import Truth
+from actnerf_lite.robot.workcell import Workcell
 
 #: The disturbance a move may cause at most (the object's true pose before vs after).
 MAX_SHIFT_MM, MAX_TURN_DEG = 1.0, 0.5

@@ -5,23 +5,21 @@ import itertools
 import math
 import warnings
 
+import mujoco
 import numpy as np
 import pytest
 
 from actnerf_lite.cameras import Intrinsics
 from actnerf_lite.geometry import look_at
 from actnerf_lite.objects import (
-    FLAT_AMBIENT,
-    OBJECT_EMISSION,
     OBJECT_NAMES,
-    USER_MESH_DENSITY,
     add_object_to_spec,
     check_mesh_units,
     configure_flat_lighting,
     load_object,
-    mujoco,
 )
-from actnerf_lite.views import GroundTruthRenderer, canonical_poses
+from actnerf_lite.objects.catalogue import FLAT_AMBIENT, OBJECT_EMISSION, USER_MESH_DENSITY
+from actnerf_lite.objects.views import GroundTruthRenderer, canonical_poses
 
 STATED = {  # x, y, z in metres
     "basket": (0.12, 0.072, 0.066),

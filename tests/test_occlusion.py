@@ -8,12 +8,12 @@ import numpy as np
 import torch
 
 from actnerf_lite import geometry as geo
+from actnerf_lite.active.loop import ActiveLearningLoop
 from actnerf_lite.cameras import Intrinsics
 from actnerf_lite.configs import LoopConfig
-from actnerf_lite.dataset import ViewDataset
-from actnerf_lite.ensemble import carve_occupancy
-from actnerf_lite.loop import ActiveLearningLoop
-from actnerf_lite.occlusion import hidden_share, unknown_pixels
+from actnerf_lite.nerf.dataset import ViewDataset
+from actnerf_lite.nerf.ensemble import carve_occupancy
+from actnerf_lite.perception.occlusion import hidden_share, unknown_pixels
 
 INTR = Intrinsics(16, 16, 45.0)
 H = 0.05  # the cube [-h, h]^3
@@ -74,7 +74,7 @@ def test_unknown_pixels_carve_nothing_and_give_no_rays():
 
 def _occluded_run(tmp_path, name: str, iterations: int = 3):
     """A run whose captures, from iteration 2 on, have the other arm between camera and box."""
-    from actnerf_lite.sim.trials import occluding_captures
+    from actnerf_lite.robot.trials import occluding_captures
 
     cfg = replace(LoopConfig(), object="cheezit", flip=False, iterations=iterations, eval_every=1, seed=0)
     loop = ActiveLearningLoop(cfg, tmp_path / name)
@@ -102,7 +102,7 @@ def test_captures_behind_the_other_arm_no_longer_lower_validation_psnr(tmp_path)
 
 
 def _the_default_grasp(loop):
-    from actnerf_lite.sim.flip import default_grasp, intended_flip_pose
+    from actnerf_lite.robot.flip import default_grasp, intended_flip_pose
 
     grasp = default_grasp(loop.wc.obj, loop.wc.believed_object_pose)
     pose = intended_flip_pose(grasp, loop.wc.believed_object_pose, loop.wc.obj, loop.wc.layout)
@@ -113,8 +113,8 @@ def test_a_flip_that_turns_the_object_part_way_never_lowers_validation_psnr(tmp_
     """The flip turns the box only a quarter turn, onto its side (neither the pose it intended nor
     the one before). No image may be fused through a pose the loop does not trust: the validation
     PSNR after the flip never falls below its value before it, and the record says what was done."""
-    from actnerf_lite.sim.flip import FlipResult, intended_flip_pose
-    from actnerf_lite.sim.workcell import Workcell
+    from actnerf_lite.robot.flip import FlipResult, intended_flip_pose
+    from actnerf_lite.robot.workcell import Workcell
 
     def quarter_turn(self, grasp=None):
         T_intended = intended_flip_pose(grasp, self.believed_object_pose, self.obj, self.layout)
@@ -154,8 +154,8 @@ def test_the_collapse_guard_rolls_back_an_iteration_that_wrecks_the_model(tmp_pa
     object (or an occluder nothing labelled): two such views carve the box away. Training on them
     wrecks the guard views; the loop warns, rolls back, sets the two captures aside and keeps
     learning without them."""
-    from actnerf_lite import loop as loop_module
-    from actnerf_lite.sim.workcell import Capture
+    from actnerf_lite.active import loop as loop_module
+    from actnerf_lite.robot.workcell import Capture
 
     cfg = replace(LoopConfig(), object="cheezit", policy="random", flip=False, iterations=3, eval_every=1,
                   masks="sim")

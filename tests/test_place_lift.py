@@ -7,9 +7,10 @@ import numpy as np
 import pytest
 
 from actnerf_lite import geometry as geo
-from actnerf_lite.sim.flip import LIFT_M, Grasp, default_grasp
-from actnerf_lite.sim.truth import Truth
-from actnerf_lite.sim.workcell import RESTING_FACES, Workcell, resting_face, resting_pose
+from actnerf_lite.perception.grasps import Grasp
+from actnerf_lite.robot.flip import LIFT_M, default_grasp
+from actnerf_lite.robot.truth import Truth
+from actnerf_lite.robot.workcell import RESTING_FACES, Workcell, resting_face, resting_pose
 
 
 @pytest.fixture(scope="module")

@@ -6,14 +6,14 @@ import pytest
 from scipy.spatial.transform import Rotation
 
 from actnerf_lite import geometry as geo
-from actnerf_lite import planning as pl
-from actnerf_lite import uncertainty as unc
+from actnerf_lite.active import planning as pl
+from actnerf_lite.active.policies import POLICIES, FurthestPolicy, OursPolicy, RandomPolicy, make_policy
 from actnerf_lite.cameras import Intrinsics
-from actnerf_lite.dataset import ViewDataset
-from actnerf_lite.ensemble import NerfEnsemble
-from actnerf_lite.policies import POLICIES, FurthestPolicy, OursPolicy, RandomPolicy, make_policy
-from actnerf_lite.sim.workcell import Workcell
-from actnerf_lite.training import fit_object
+from actnerf_lite.nerf import uncertainty as unc
+from actnerf_lite.nerf.dataset import ViewDataset
+from actnerf_lite.nerf.ensemble import NerfEnsemble
+from actnerf_lite.nerf.training import fit_object
+from actnerf_lite.robot.workcell import Workcell
 
 INTR = Intrinsics(16, 16, 45.0)
 CFG = dict(n_candidates=48, k=3, score_image_size=10, score_samples=16, norm_poses=12, refine_iters=2)

@@ -12,10 +12,17 @@ from scipy.spatial.transform import Rotation
 from actnerf_lite import geometry as geo
 from actnerf_lite.cameras import Intrinsics
 from actnerf_lite.configs import RecoveryConfig
-from actnerf_lite.experiments import LOOSE, TIGHT, render_captures
+from actnerf_lite.experiments.table3 import LOOSE, TIGHT, render_captures
 from actnerf_lite.geometry import recovery_cameras
-from actnerf_lite.pose_recovery import PoseLoss, pose_from_x, pose_loss, prepare_captures, reacquire, x_from_pose
-from actnerf_lite.views import GroundTruthRenderer
+from actnerf_lite.objects.views import GroundTruthRenderer
+from actnerf_lite.perception.pose_recovery import (
+    PoseLoss,
+    pose_from_x,
+    pose_loss,
+    prepare_captures,
+    reacquire,
+    x_from_pose,
+)
 
 AXIS = np.array([0.2, 0.3, 1.0]) / np.linalg.norm([0.2, 0.3, 1.0])
 

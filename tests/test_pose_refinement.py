@@ -8,11 +8,11 @@ import torch
 from scipy.spatial.transform import Rotation
 
 from actnerf_lite.cameras import rays_from_poses
-from actnerf_lite.dataset import ViewDataset
-from actnerf_lite.ensemble import FitConfig, NerfEnsemble
 from actnerf_lite.geometry import invert, look_at, pose_error, pose_from_vec
-from actnerf_lite.pose_refinement import GroupCorrections, corrected_object_pose
-from actnerf_lite.training import default_intrinsics, fit_object
+from actnerf_lite.nerf.dataset import ViewDataset
+from actnerf_lite.nerf.ensemble import FitConfig, NerfEnsemble
+from actnerf_lite.nerf.pose_refinement import GroupCorrections, corrected_object_pose
+from actnerf_lite.nerf.training import default_intrinsics, fit_object
 
 #: the rigid error of a re-acquired pose: 4 degrees and 4 mm, as the loop's recoveries reach
 ERROR = pose_from_vec([0.003, -0.002, 0.002, np.radians(2.5), np.radians(-2.5), np.radians(1.8)])

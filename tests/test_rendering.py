@@ -9,9 +9,9 @@ import torch
 import torch.nn.functional as F
 
 from actnerf_lite.cameras import Intrinsics, ray_depth_to_zdepth, rays_from_poses, zdepth_to_ray_depth
-from actnerf_lite.fields import VoxelEnsembleField, trilinear
 from actnerf_lite.geometry import look_at
-from actnerf_lite.rendering import composite, composite_packed, ray_box_intersect, render_rays
+from actnerf_lite.nerf.fields import VoxelEnsembleField, trilinear
+from actnerf_lite.nerf.rendering import composite, composite_packed, ray_box_intersect, render_rays
 
 H = 0.1  # half side of the modelled cube
 

@@ -8,7 +8,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from actnerf_lite.views import GroundTruthViews
+from actnerf_lite.objects.views import GroundTruthViews
 
 REPO = Path(__file__).resolve().parents[1]
 PICKLERS = ("pickle", "dill", "joblib")

@@ -9,8 +9,8 @@ import pytest
 
 from actnerf_lite import geometry as geo
 from actnerf_lite.cameras import Intrinsics
-from actnerf_lite.segmentation import camera_points, fit_table_plane, mask_from_ids, mask_iou, segment
-from actnerf_lite.sim import workcell
+from actnerf_lite.perception.segmentation import camera_points, fit_table_plane, mask_from_ids, mask_iou, segment
+from actnerf_lite.robot import workcell
 
 TABLE_Z = workcell.Layout().table_top_z
 #: Camera offsets from the object's centre: high, medium, low, from both arms' sides.

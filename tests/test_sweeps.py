@@ -9,12 +9,12 @@ from dataclasses import replace
 
 import pytest
 
-from actnerf_lite import loop as loop_module
+from actnerf_lite.active import loop as loop_module
 from actnerf_lite.configs import POLICY_NAMES, LoopConfig, SweepConfig
-from actnerf_lite.paper_numbers import PAPER_TABLE1
+from actnerf_lite.experiments.paper_numbers import PAPER_TABLE1
+from actnerf_lite.experiments.sweeps import ray_map, run_dirs, run_many
+from actnerf_lite.experiments.tables import table1
 from actnerf_lite.runfolder import RunFolder
-from actnerf_lite.sweeps import ray_map, run_dirs, run_many
-from actnerf_lite.tables import table1
 
 
 def tiny(**kw) -> LoopConfig:

@@ -13,7 +13,7 @@ import pytest
 
 from actnerf_lite.cameras import project_points
 from actnerf_lite.configs import RecoveryConfig, Table3Config
-from actnerf_lite.experiments import TABLE3_RUNS, TABLE_ROWS, TIGHT, real_flip_case, table3, workcell_intrinsics
+from actnerf_lite.experiments.table3 import TABLE3_RUNS, TABLE_ROWS, TIGHT, real_flip_case, table3, workcell_intrinsics
 from actnerf_lite.objects import load_object
 
 

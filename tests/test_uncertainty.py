@@ -5,10 +5,10 @@ import numpy as np
 import pytest
 import torch
 
-from actnerf_lite import uncertainty as unc
 from actnerf_lite.cameras import Intrinsics
-from actnerf_lite.ensemble import EnsembleRender
-from actnerf_lite.training import fit_object
+from actnerf_lite.nerf import uncertainty as unc
+from actnerf_lite.nerf.ensemble import EnsembleRender
+from actnerf_lite.nerf.training import fit_object
 
 INTR = Intrinsics(12, 12, 45.0)
 

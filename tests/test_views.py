@@ -1,16 +1,16 @@
 """Ground-truth rendering and pose sets: masks, depth accuracy, pose invariance, GL errors, speed."""
 from __future__ import annotations
 
+import mujoco
 import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
 
 from actnerf_lite.cameras import Intrinsics
 from actnerf_lite.geometry import elevation_deg, look_at, make_pose
-from actnerf_lite.objects import add_object_to_spec, configure_flat_lighting, load_object, mujoco
-from actnerf_lite.sim import render as render_mod
-from actnerf_lite.sim.render import SceneRenderer, add_render_camera
-from actnerf_lite.views import (
+from actnerf_lite.objects import add_object_to_spec, configure_flat_lighting, load_object
+from actnerf_lite.objects.render import SceneRenderer, add_render_camera
+from actnerf_lite.objects.views import (
     GroundTruthRenderer,
     GroundTruthViews,
     canonical_poses,
@@ -18,6 +18,7 @@ from actnerf_lite.views import (
     training_poses,
     validation_poses,
 )
+from actnerf_lite.objects import render as render_mod
 
 INTR = Intrinsics(64, 64, 45.0)
 

@@ -17,7 +17,7 @@ from PIL import Image
 from actnerf_lite import viz
 from actnerf_lite.cameras import Intrinsics
 from actnerf_lite.geometry import fibonacci_sphere, look_at
-from actnerf_lite.sim.workcell import Workcell
+from actnerf_lite.robot.workcell import Workcell
 
 #: the Chromium flags known to render WebGL here (``--use-gl=swiftshader`` alone gives a blank page)
 CHROMIUM_FLAGS = [

@@ -9,9 +9,9 @@ import numpy as np
 import pytest
 
 from actnerf_lite import geometry as geo
-from actnerf_lite.sim.arms import HOME, PARK, site_pose
-from actnerf_lite.sim.truth import Truth
-from actnerf_lite.sim.workcell import SIGMA_POS_M, SIGMA_ROT_DEG, Workcell, apply_pose_noise, sample_pose_noise
+from actnerf_lite.robot.arms import HOME, PARK, site_pose
+from actnerf_lite.robot.truth import Truth
+from actnerf_lite.robot.workcell import SIGMA_POS_M, SIGMA_ROT_DEG, Workcell, apply_pose_noise, sample_pose_noise
 
 
 @pytest.fixture(scope="module")

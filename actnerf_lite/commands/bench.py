@@ -40,8 +40,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
 
 def _train_to_target(args, image_size: int, views: int) -> dict:
-    from actnerf_lite.metrics import evaluate_psnr
-    from actnerf_lite.training import fit_object
+    from actnerf_lite.nerf.metrics import evaluate_psnr
+    from actnerf_lite.nerf.training import fit_object
 
     cap = args.max_steps if args.max_steps is not None else 2 * FitConfig().steps
     if cap < 1 or args.eval_every < 1:
@@ -75,7 +75,7 @@ def _time(fn, repeat: int = 3) -> float:
 
 def _stacked_vs_loop(run, steps: int = 5) -> dict:
     """Seconds per training step: one channel-stacked 5-member field vs five 1-member fields."""
-    from actnerf_lite.ensemble import NerfEnsemble
+    from actnerf_lite.nerf.ensemble import NerfEnsemble
 
     stacked = NerfEnsemble(run.obj.box_half_size, 5, run.ensemble.resolution, seed=1)
     singles = [NerfEnsemble(run.obj.box_half_size, 1, run.ensemble.resolution, seed=10 + k) for k in range(5)]
@@ -89,10 +89,10 @@ def run(args: argparse.Namespace) -> dict:
     import numpy as np
     import torch
 
+    from actnerf_lite.active.planning import PlannerConfig
     from actnerf_lite.cameras import Intrinsics
     from actnerf_lite.geometry import look_at, sample_shell
-    from actnerf_lite.planning import PlannerConfig
-    from actnerf_lite.uncertainty import pose_uncertainty
+    from actnerf_lite.nerf.uncertainty import pose_uncertainty
 
     load_before = os.getloadavg()[0]
     image_size, views = fast_or(64, 32), fast_or(30, 12)

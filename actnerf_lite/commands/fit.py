@@ -13,9 +13,6 @@ from actnerf_lite.configs import FitConfig
 
 HELP = "Fit a NeRF ensemble on upper-hemisphere views of an object; report PSNR, F-score and uncertainty."
 
-#: Validation views within this angle of a training view count as "near", beyond FAR_DEG as "far".
-NEAR_DEG = 15.0
-FAR_DEG = 40.0
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
@@ -41,9 +38,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> dict:
-    from actnerf_lite.metrics import density_mesh, evaluate_psnr, fscore
+    from actnerf_lite.nerf.metrics import density_mesh, evaluate_psnr, fscore
+    from actnerf_lite.nerf.training import FAR_DEG, NEAR_DEG, fit_object, nearest_view_angle_deg
     from actnerf_lite.objects import check_mesh_units
-    from actnerf_lite.training import fit_object, nearest_view_angle_deg
 
     if args.members < 1:
         raise ValueError("--members must be at least 1")

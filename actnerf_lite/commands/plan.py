@@ -1,8 +1,8 @@
 """``python -m actnerf_lite plan``: fit an ensemble on given views and run one next-best-action decision.
 
 With flips allowed, the flip on offer is the real one: the best grasp of the partial model that the
-workcell's flip planner can execute (:func:`actnerf_lite.grasping.best_grasp` with
-:func:`~actnerf_lite.grasping.workcell_check`), and the planner's Flip branch sees the object at
+workcell's flip planner can execute (:func:`actnerf_lite.perception.grasping.best_grasp` with
+:func:`~actnerf_lite.perception.grasping.workcell_check`), and the planner's Flip branch sees the object at
 that flip's intended pose.
 """
 from __future__ import annotations
@@ -58,12 +58,13 @@ def planner_config(args: argparse.Namespace) -> PlannerConfig:
 def run(args: argparse.Namespace) -> dict:
     import torch
 
-    from actnerf_lite import planning as pl
+    from actnerf_lite.active import planning as pl
     from actnerf_lite.geometry import elevation_deg
-    from actnerf_lite.grasping import best_grasp, workcell_check
+    from actnerf_lite.nerf.training import fit_object
     from actnerf_lite.objects import OBJECT_NAMES
-    from actnerf_lite.sim.workcell import Workcell
-    from actnerf_lite.training import fit_object
+    from actnerf_lite.perception.grasping import best_grasp
+    from actnerf_lite.robot.flip import workcell_check
+    from actnerf_lite.robot.workcell import Workcell
 
     if args.object not in OBJECT_NAMES:
         raise ValueError(f"unknown object {args.object!r}: choose one of {', '.join(OBJECT_NAMES)}")

@@ -1,5 +1,5 @@
 """``python -m actnerf_lite reproduce TABLE``: re-run one of the paper's tables (see
-:mod:`actnerf_lite.experiments`), writing ``TABLE.md`` and ``TABLE.csv`` into ``--out``.
+:mod:`actnerf_lite.experiments.table3`), writing ``TABLE.md`` and ``TABLE.csv`` into ``--out``.
 
 Tables I and II and the budget rows are sweeps of active-learning runs: each run is a folder under
 ``--out``/runs, finished runs are read back and interrupted ones resumed, so the same command
@@ -13,7 +13,7 @@ from dataclasses import fields
 from actnerf_lite.configs import MEASURES, POLICY_NAMES, GSRConfig, SweepConfig, Table3Config, default_text
 
 #: The tables ``reproduce`` knows: name -> one-line help (the functions live in
-#: :data:`actnerf_lite.experiments.TABLES`, imported only when one runs).
+#: :data:`actnerf_lite.experiments.table3.TABLES`, imported only when one runs).
 TABLE_HELP: dict[str, str] = {
     "table1": "PSNR and F-score per policy, with and without grasping, 20 iterations (Table I)",
     "budget": "the same policies within cost budgets 2 (no flip) and 3 (flip) (Table I, section V-C)",
@@ -90,7 +90,7 @@ def _config(args: argparse.Namespace, config_cls: type):
 def run(args: argparse.Namespace) -> dict:
     if args.fast:
         os.environ["ACTNERF_FAST"] = "1"
-    from actnerf_lite.experiments import TABLES
+    from actnerf_lite.experiments.table3 import TABLES
 
     fn, config_cls = TABLES[args.table]
     config = _config(args, config_cls)

@@ -56,7 +56,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 def run(args: argparse.Namespace) -> dict:
     from dataclasses import replace
 
-    from actnerf_lite.loop import ActiveLearningLoop, default_run_dir, describe
+    from actnerf_lite.active.loop import ActiveLearningLoop, default_run_dir, describe
     from actnerf_lite.objects import check_mesh_units
     from actnerf_lite.progress import progress
 

@@ -35,10 +35,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> dict:
-    from actnerf_lite.sim.workcell import Workcell
+    from actnerf_lite.robot.workcell import Workcell
 
     if args.action == "reach":
-        from actnerf_lite.sim.reach import reachable_share
+        from actnerf_lite.robot.reach import reachable_share
 
         if not 0.05 <= args.radius <= 2.0:
             raise ValueError(f"--radius must be between 0.05 and 2 m, got {args.radius}")
@@ -51,7 +51,7 @@ def run(args: argparse.Namespace) -> dict:
                 "method": args.method, **{f"share_{k}": v for k, v in share.items()},
                 "seconds": time.perf_counter() - t0}
     if args.action == "flip":
-        from actnerf_lite.sim.trials import flip_trials
+        from actnerf_lite.robot.trials import flip_trials
 
         if args.trials < 1:
             raise ValueError("--trials must be at least 1")

@@ -5,7 +5,7 @@ answer does not hide the others). A check cell (``check_<name>(answer)``) scores
 
 * ``passed``: it ran without an error;
 * ``not done``: ``NotImplementedError`` (the student stub is still there);
-* ``wrong``: the check raised :class:`actnerf_lite.exercises.CheckFailed` (its message says why);
+* ``wrong``: the check raised :class:`actnerf_lite.teach.exercises.CheckFailed` (its message says why);
 * ``error``: any other error (e.g. an earlier cell failed and a name is missing);
 * ``not run``: the notebook stopped before it (a cell ran past the timeout).
 

@@ -1,7 +1,7 @@
 """The student version of the instructor's notebooks.
 
 An exercise is a code cell holding its solution between nbgrader-style markers, followed by a
-check cell that calls ``check_<name>(answer)`` (:mod:`actnerf_lite.exercises`)::
+check cell that calls ``check_<name>(answer)`` (:mod:`actnerf_lite.teach.exercises`)::
 
     def compositing_weights(sigma, delta):
         ### BEGIN SOLUTION
@@ -78,7 +78,7 @@ def stub_source(source: str, hint: str, where: str, markdown: bool = False) -> s
 
 def _hint(cells: list, i: int) -> str:
     """The hint of the exercise that the first check cell after cell ``i`` checks."""
-    from actnerf_lite.exercises import EXERCISES
+    from actnerf_lite.teach.exercises import EXERCISES
 
     for cell in cells[i + 1:]:
         name = check_name(cell)

@@ -1,0 +1,17 @@
+"""The objects and how they look: the built-in catalogue and user meshes (``catalogue``), their
+MuJoCo bodies, the offscreen renderer (``render``) and the ground-truth views and standard pose
+sets that every stage is evaluated on (``views``).
+
+The stage below the NeRF: it knows meshes, textures and MuJoCo, nothing of models or robots.
+"""
+from actnerf_lite.objects.catalogue import (
+    OBJECT_NAMES,
+    ObjectModel,
+    add_object_to_spec,
+    check_mesh_units,
+    configure_flat_lighting,
+    load_object,
+)
+
+__all__ = ["OBJECT_NAMES", "ObjectModel", "add_object_to_spec", "check_mesh_units", "configure_flat_lighting",
+           "load_object"]
