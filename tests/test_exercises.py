@@ -9,8 +9,9 @@ import pytest
 import torch
 from scipy.spatial.transform import Rotation
 
-from actnerf_lite.teach import exercises as ex
-from actnerf_lite.teach.exercises import EXERCISES, CheckFailed
+from actnerf_lite.teach.exercises import EXERCISES, NOTEBOOK_MODULES, CheckFailed
+from actnerf_lite.teach.exercises.rendering import check_compositing_weights
+from actnerf_lite.teach.exercises.segmentation import check_mask_iou
 
 
 # ------------------------------------------------------------------ deliberately wrong answers
@@ -352,8 +353,17 @@ def test_check_names_the_mistake(name, answer, message):
 def test_every_check_has_a_wrong_answer_and_a_name():
     assert {n for n, _, _ in WRONG} == set(EXERCISES)
     for name, e in EXERCISES.items():
-        assert e.check is getattr(ex, f"check_{name}")
+        assert e.check is getattr(NOTEBOOK_MODULES[e.notebook], f"check_{name}")
         assert e.hint and e.title
+
+
+def test_the_index_holds_each_notebooks_module_and_nothing_else():
+    """EXERCISES is the union of the per-notebook modules' lists, each exercise in its notebook's module."""
+    assert sorted(NOTEBOOK_MODULES) == [f"{i:02d}" for i in range(1, 10)]
+    listed = [e for nb, module in NOTEBOOK_MODULES.items() for e in module.EXERCISES]
+    assert [e.name for e in listed] == list(EXERCISES)
+    for nb, module in NOTEBOOK_MODULES.items():
+        assert all(e.notebook == nb and e.check.__module__ == module.__name__ for e in module.EXERCISES)
 
 
 @pytest.mark.parametrize("name", sorted(EXERCISES))
@@ -370,9 +380,9 @@ def test_an_error_in_the_answer_is_reported_not_raised():
         return sigma @ delta  # (R, N) @ (R, N): shapes do not match
 
     with pytest.raises(CheckFailed, match="your function raised RuntimeError"):
-        ex.check_compositing_weights(broken)
+        check_compositing_weights(broken)
     with pytest.raises(CheckFailed, match="pass your function itself"):
-        ex.check_mask_iou(0.5)
+        check_mask_iou(0.5)
 
 
 def test_at_least_two_exercises_per_notebook():

@@ -14,7 +14,7 @@ import pytest
 from nbformat.v4 import new_code_cell, new_markdown_cell, new_notebook, new_output
 
 from actnerf_lite.__main__ import main
-from actnerf_lite.teach.exercises import EXERCISES
+from actnerf_lite.teach.exercises import EXERCISES, NOTEBOOK_MODULES
 from actnerf_lite.teach.grade import cell_errors, check_folder, execute, exercises_start, role, score
 from actnerf_lite.teach.student import (
     BEGIN,
@@ -50,7 +50,7 @@ def _exercise_notebook(solution: str = SOLUTION) -> nbformat.NotebookNode:
         new_code_cell("x = 1\nprint('hello')", execution_count=3, outputs=[out]),
         new_markdown_cell("## Exercises\nWrite `mask_iou`."),
         new_code_cell(solution, execution_count=4),
-        new_code_cell("from actnerf_lite.teach.exercises import check_mask_iou\ncheck_mask_iou(mask_iou)",
+        new_code_cell("from actnerf_lite.teach.exercises.segmentation import check_mask_iou\ncheck_mask_iou(mask_iou)",
                       execution_count=5, outputs=[out]),
         new_markdown_cell(f"Why is the IoU of two empty masks 1?\n\n{BEGIN}\nThey agree everywhere.\n{END}"),
         new_code_cell("print('the answer, for the instructor only')", metadata={"tags": ["solution-only"]}),
@@ -184,6 +184,11 @@ def test_each_notebook_ends_with_checked_exercises(path):
     for name in checks:
         assert name in EXERCISES, f"check_{name} is not in actnerf_lite.teach.exercises"
         assert EXERCISES[name].notebook == path.name[:2]
+    # each check cell imports its check from the notebook's own module of checks
+    module = NOTEBOOK_MODULES[path.name[:2]].__name__
+    for cell in section:
+        if role(cell) == "check":
+            assert f"from {module} import check_{check_name(cell)}" in cell.source, (path.name, cell.source)
     # every solution cell is followed by its check before the next solution
     for i, r in enumerate(roles):
         if r == "exercise":

@@ -4,7 +4,9 @@
   nbgrader-style ``### BEGIN SOLUTION`` / ``### END SOLUTION`` markers becomes a stub raising
   ``NotImplementedError`` with a hint, outputs cleared, cells tagged ``solution-only`` dropped);
 * :mod:`~actnerf_lite.teach.grade`: runs a folder of notebooks (nbclient) and scores each exercise
-  by its check cell (``actnerf_lite.teach.exercises.check_<name>(answer)``);
+  by its check cell (a ``check_<name>(answer)`` of :mod:`actnerf_lite.teach.exercises`);
+* :mod:`~actnerf_lite.teach.exercises`: the exercises' checks, one module per notebook, and their
+  index;
 * :mod:`~actnerf_lite.teach.figures`: heat maps scaled at a high percentile, with a colour bar.
 
 The command line wraps the first two: ``python -m actnerf_lite teach student|check``. Nothing here

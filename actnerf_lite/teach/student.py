@@ -1,7 +1,7 @@
 """The student version of the instructor's notebooks.
 
 An exercise is a code cell holding its solution between nbgrader-style markers, followed by a
-check cell that calls ``check_<name>(answer)`` (:mod:`actnerf_lite.teach.exercises`)::
+check cell that calls ``check_<name>(answer)`` (its notebook's module of :mod:`actnerf_lite.teach.exercises`)::
 
     def compositing_weights(sigma, delta):
         ### BEGIN SOLUTION
