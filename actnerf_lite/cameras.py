@@ -12,6 +12,8 @@ from dataclasses import dataclass
 import numpy as np
 import torch
 
+from actnerf_lite.constants import CAMERA_FOVY_DEG
+
 
 @dataclass(frozen=True)
 class Intrinsics:
@@ -19,7 +21,7 @@ class Intrinsics:
 
     width: int
     height: int
-    fovy_deg: float = 45.0
+    fovy_deg: float = CAMERA_FOVY_DEG
 
     def __post_init__(self) -> None:
         if self.width <= 0 or self.height <= 0:

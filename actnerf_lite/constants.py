@@ -12,3 +12,8 @@ PAD_DEPTH_M = 0.025
 #: Lowest pad centre above the table: the hand is about +-3.2 cm thick, and lower forward
 #: grasps put link5/link6 on the table.
 MIN_GRASP_HEIGHT_M = 0.05
+#: Vertical field of view of every camera: the arms' wrist cameras, the ground-truth renders and
+#: the learner's intrinsics.
+CAMERA_FOVY_DEG = 45.0
+#: Height of the table top above the floor (world z): the object rests on it, the arms stand on it.
+TABLE_TOP_Z = 0.40

@@ -32,6 +32,7 @@ import trimesh
 from PIL import Image
 
 from actnerf_lite.cameras import Intrinsics
+from actnerf_lite.constants import CAMERA_FOVY_DEG
 from actnerf_lite.geometry import make_pose, matrix_from_quat_wxyz
 
 #: geoms in this group or above are collision-only helpers and are not drawn
@@ -396,7 +397,7 @@ def static_html(scene: Any, path: str | Path, data: mujoco.MjData | None = None,
     model, data = _as_model_data(scene, data)
     with SceneViewer(model, data, camera=camera) as viewer:
         if frustums is not None:
-            viewer.show_frustums(frustums, intr or Intrinsics(64, 64, 45.0), frustum_colors)
+            viewer.show_frustums(frustums, intr or Intrinsics(64, 64, CAMERA_FOVY_DEG), frustum_colors)
         if candidates is not None:
             viewer.show_candidates(candidates, values)
         if mesh is not None:

@@ -20,12 +20,13 @@ import numpy as np
 from actnerf_lite.active import planning as pl
 from actnerf_lite.cameras import Intrinsics
 from actnerf_lite.configs import AcquisitionConfig
+from actnerf_lite.constants import CAMERA_FOVY_DEG
 from actnerf_lite.geometry import check_finite_pose, flip_transform, invert
 
 
 def scoring_intrinsics(intr: Intrinsics | None, config: AcquisitionConfig) -> Intrinsics:
     """The camera's field of view (45 degrees without one) at ``config.image_size`` px per side."""
-    fovy = intr.fovy_deg if intr is not None else 45.0
+    fovy = intr.fovy_deg if intr is not None else CAMERA_FOVY_DEG
     return Intrinsics(config.image_size, config.image_size, fovy)
 
 

@@ -40,6 +40,7 @@ from scipy.spatial.transform import Rotation
 
 from actnerf_lite.cameras import Intrinsics, rays_from_pose_tensor, rays_from_poses
 from actnerf_lite.configs import REFINEMENTS, PlannerConfig
+from actnerf_lite.constants import CAMERA_FOVY_DEG
 from actnerf_lite.geometry import (
     angle_between_deg,
     check_finite_pose,
@@ -651,7 +652,7 @@ def next_action(ensemble, state: RobotState, intr: Intrinsics | None = None, con
         raise ValueError("the ensemble has not been fitted yet: call ensemble.fit(dataset, ...) first")
     if r0 is None:
         r0 = shell_radius(dataset)
-    fovy = intr.fovy_deg if intr is not None else 45.0
+    fovy = intr.fovy_deg if intr is not None else CAMERA_FOVY_DEG
     score_intr = Intrinsics(cfg.score_image_size, cfg.score_image_size, fovy)
     rng = np.random.default_rng(seed)
     if norm is None:

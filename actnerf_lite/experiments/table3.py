@@ -44,6 +44,7 @@ from actnerf_lite import geometry as geo
 from actnerf_lite.cameras import Intrinsics
 from actnerf_lite.config import fast_or, torch_threads
 from actnerf_lite.configs import GSRConfig, SweepConfig, Table3Config
+from actnerf_lite.constants import CAMERA_FOVY_DEG, TABLE_TOP_Z
 from actnerf_lite.experiments import tables
 from actnerf_lite.experiments.gsr import gsr_table
 from actnerf_lite.experiments.protocols import LOOSE, TIGHT, write_table
@@ -63,11 +64,10 @@ PAPER_TABLE3: dict[tuple[str, bool], tuple[float, float]] = {
 ROW_NAMES = {"nelder-mead": "Nelder-Mead", "cobyla": "COBYLA", "powell": "Powell",
              "combined": "Combined", "adam": "Adam (iNeRF)"}
 TABLE_ROWS = ("nelder-mead", "cobyla", "powell", "combined", "adam")
-TABLE_ROOT_Z = 0.40  # table top of the workcell (world frame)
 #: Where Table III's post-flip cases come from (:class:`Table3Config`.case_source).
 CASE_SOURCES = ("flips", "synthetic")
 #: The recovery captures: 64 px (at 32 px a 5 deg turn of the small objects is under a pixel).
-CAPTURE_INTR = Intrinsics(64, 64, 45.0)
+CAPTURE_INTR = Intrinsics(64, 64, CAMERA_FOVY_DEG)
 
 
 @dataclass
@@ -91,7 +91,7 @@ def post_flip_cases(obj, n: int, seed: int, max_yaw_deg: float = 15.0,
     x), the true one turned by a yaw in +-``max_yaw_deg`` and shifted horizontally."""
     rng = np.random.default_rng(seed)
     T_nom = geo.flip_transform("x")
-    T_nom[2, 3] = TABLE_ROOT_Z + obj.height / 2
+    T_nom[2, 3] = TABLE_TOP_Z + obj.height / 2
     cams = recovery_cameras(T_nom[:3, 3], obj.view_radius, n_cameras)
     cases = []
     for _ in range(n):
@@ -152,8 +152,6 @@ def real_flip_case(name: str, seed: int, index: int, image_size: int = 64, max_y
 
 def workcell_intrinsics(image_size: int) -> Intrinsics:
     """The camera of the arms' captures at ``image_size`` pixels (what :func:`real_flip_case` returns)."""
-    from actnerf_lite.robot.scene import CAMERA_FOVY_DEG
-
     return Intrinsics(image_size, image_size, CAMERA_FOVY_DEG)
 
 

@@ -14,6 +14,7 @@ import numpy as np
 
 from actnerf_lite.cameras import Intrinsics
 from actnerf_lite.config import fast_or
+from actnerf_lite.constants import CAMERA_FOVY_DEG
 from actnerf_lite.nerf.dataset import ViewDataset
 from actnerf_lite.nerf.ensemble import FitConfig, FitReport, NerfEnsemble
 from actnerf_lite.objects import ObjectModel, load_object
@@ -41,7 +42,7 @@ class FitRun:
 def default_intrinsics(image_size: int | None = None) -> Intrinsics:
     """The kit's camera: square images (64 px, 32 in fast mode), 45 degree vertical field of view."""
     image_size = image_size if image_size is not None else fast_or(64, 32)
-    return Intrinsics(image_size, image_size, 45.0)
+    return Intrinsics(image_size, image_size, CAMERA_FOVY_DEG)
 
 
 def fit_object(

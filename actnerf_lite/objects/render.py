@@ -17,6 +17,7 @@ import mujoco
 import numpy as np
 
 from actnerf_lite.config import GLBackendError
+from actnerf_lite.constants import CAMERA_FOVY_DEG
 from actnerf_lite.geometry import check_finite_pose, quat_wxyz_from_matrix
 
 #: Name of the world camera the renderer moves around.
@@ -81,7 +82,7 @@ class SceneRenderer:
         data.cam_xpos[i] = T[:3, 3]
         data.cam_xmat[i] = T[:3, :3].ravel()
 
-    def render(self, data: mujoco.MjData, T_world_cam: np.ndarray, fovy_deg: float = 45.0) -> Frame:
+    def render(self, data: mujoco.MjData, T_world_cam: np.ndarray, fovy_deg: float = CAMERA_FOVY_DEG) -> Frame:
         """Render RGB, z-depth and geom-id segmentation of the current state of ``data``."""
         self.set_camera(data, T_world_cam, fovy_deg)
         r = self._renderer

@@ -54,7 +54,7 @@ from actnerf_lite import geometry as geo
 from actnerf_lite.cameras import Intrinsics, rays_from_poses
 from actnerf_lite.config import torch_threads
 from actnerf_lite.configs import GraspConfig
-from actnerf_lite.constants import MAX_OPENING_M, MIN_GRASP_HEIGHT_M, PAD_DEPTH_M
+from actnerf_lite.constants import CAMERA_FOVY_DEG, MAX_OPENING_M, MIN_GRASP_HEIGHT_M, PAD_DEPTH_M
 from actnerf_lite.perception.grasps import Grasp
 
 #: Pruning rules of the authors' code.
@@ -178,7 +178,7 @@ def grasp_score(theta: np.ndarray | float, u_d: np.ndarray | float) -> np.ndarra
     return (1.0 - np.asarray(theta, float)) / np.maximum(np.asarray(u_d, float), _U_D_FLOOR_M)
 
 
-def horizontal_cameras(ensemble, z: float, n_views: int, fovy_deg: float = 45.0) -> np.ndarray:
+def horizontal_cameras(ensemble, z: float, n_views: int, fovy_deg: float = CAMERA_FOVY_DEG) -> np.ndarray:
     """``n_views`` level cameras around the object at height ``z``, framing its cube (B, 4, 4)."""
     r = max(1.1 * np.sqrt(2.0) * ensemble.half_size / np.sin(np.radians(fovy_deg / 2)), 0.12)
     phi = np.arange(n_views) * 2 * np.pi / n_views
@@ -408,7 +408,7 @@ def best_grasp(ensemble, config: GraspConfig | None = None, obj_height: float | 
         if getattr(cfg, name) < 1:
             raise ValueError(f"GraspConfig.{name} must be >= 1, got {getattr(cfg, name)}")
     depths = check_pad_depths(cfg.pad_depths_m)
-    intr = Intrinsics(cfg.image_size, cfg.image_size, 45.0)
+    intr = Intrinsics(cfg.image_size, cfg.image_size, CAMERA_FOVY_DEG)
     with torch_threads(cfg.threads):
         cloud = None
         if obj_height is None:

@@ -28,6 +28,7 @@ import numpy as np
 from scipy import ndimage
 
 from actnerf_lite.cameras import Intrinsics, camera_directions
+from actnerf_lite.constants import TABLE_TOP_Z
 from actnerf_lite.geometry import check_finite_pose, invert
 
 
@@ -118,7 +119,7 @@ def fit_table_plane(points_cam: np.ndarray, T_world_cam: np.ndarray, table_heigh
 
 
 def segment(rgb: np.ndarray, depth: np.ndarray, intr: Intrinsics, T_world_cam: np.ndarray,
-            table_height: float = 0.40, centre_world: np.ndarray | None = None, radius: float = 0.16,
+            table_height: float = TABLE_TOP_Z, centre_world: np.ndarray | None = None, radius: float = 0.16,
             min_height: float = 0.004, max_height: float = 0.30, min_range: float = 0.06,
             colour_band_px: int = 2, min_component: float = 0.25) -> np.ndarray:
     """Classical object mask (H, W) bool from one RGB-D capture (see the module docstring).

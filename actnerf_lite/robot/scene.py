@@ -20,10 +20,10 @@ import numpy as np
 from scipy.spatial.transform import Rotation
 
 from actnerf_lite import geometry as geo
+from actnerf_lite.constants import CAMERA_FOVY_DEG, TABLE_TOP_Z
 from actnerf_lite.objects.render import add_render_camera
 
 ARM_NAMES: tuple[str, str] = ("left", "right")
-CAMERA_FOVY_DEG = 45.0
 #: Height on link7 of the point between the finger pads (``end_effector`` is at 0.21, the pads span
 #: about 0.20-0.25).
 GRASP_SITE_Z = 0.226
@@ -36,7 +36,7 @@ class Layout:
     """Where things stand; the one source of the table height. ``key()`` names the layout in
     cache files (reachability maps)."""
 
-    table_top_z: float = 0.40
+    table_top_z: float = TABLE_TOP_Z
     table_half_size: tuple[float, float] = (0.75, 0.50)
     base_x: float = 0.45
     #: camera on link7: distance beside the hand's axis and along it (metres)
