@@ -3,7 +3,7 @@ beside ActiveNeRF.
 
     python benchmarks/ablation_pose.py [RUNS_ROOT] [--seed 0] [--out ablation_pose.md]
 
-Reads the finished run folders under RUNS_ROOT (default ``results/runs``; only ``metrics.json`` and
+Reads the finished run folders under RUNS_ROOT (default ``results/2026-12-18/runs``; only ``metrics.json`` and
 ``iterations.jsonl`` are needed) made by::
 
     python -m actnerf_lite run --object OBJ --policy ours                      # refined (the default)
@@ -65,7 +65,7 @@ def table(root: Path, seed: int = 0) -> str:
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    ap.add_argument("runs_root", nargs="?", type=Path, default=Path("results/runs"))
+    ap.add_argument("runs_root", nargs="?", type=Path, default=Path("results/2026-12-18/runs"))
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--out", type=Path, default=None, help="also write the table to this file")
     args = ap.parse_args()
