@@ -7,9 +7,8 @@ from typing import Callable
 
 import numpy as np
 
+from actnerf_lite.constants import TABLE_TOP_Z
 from actnerf_lite.teach.exercises._common import CheckFailed, Exercise, answer_array, answer_scalar, call, close, passed
-
-TABLE_Z = 0.40
 
 
 def _table_scene(seed: int) -> tuple[np.ndarray, np.ndarray]:
@@ -30,7 +29,7 @@ def _table_scene(seed: int) -> tuple[np.ndarray, np.ndarray]:
                    np.where(face[:, None] == 1, np.stack([np.full(n_box, 0.03), -0.08 + 0.16 * u[:, 0],
                                                           0.21 * u[:, 1]], 1),
                             np.stack([-0.03 + 0.06 * u[:, 0], np.full(n_box, -0.08), 0.21 * u[:, 1]], 1)))
-    pts = tilt.apply(np.vstack([table, box])) + np.array([0.0, 0.0, TABLE_Z])
+    pts = tilt.apply(np.vstack([table, box])) + np.array([0.0, 0.0, TABLE_TOP_Z])
     return pts[rng.permutation(len(pts))], tilt.apply([0.0, 0.0, 1.0])
 
 
@@ -39,14 +38,14 @@ def _ref_table_plane(points):
     from actnerf_lite.perception.segmentation import fit_table_plane
 
     pts = np.asarray(points, float)
-    plane = fit_table_plane(pts, np.eye(4), TABLE_Z, np.ones(len(pts), bool))
+    plane = fit_table_plane(pts, np.eye(4), TABLE_TOP_Z, np.ones(len(pts), bool))
     return plane.normal, plane.offset
 
 
 def check_table_plane(answer: Callable) -> None:
     """``answer(points (N, 3)) -> (normal (3,), offset)``: the table plane ``n . p + d = 0``, n up."""
     name = "table_plane"
-    centre = np.array([0.0, 0.0, TABLE_Z])
+    centre = np.array([0.0, 0.0, TABLE_TOP_Z])
     for seed in (0, 1):
         pts, true_n = _table_scene(seed)
         n_ref, d_ref = _ref_table_plane(pts)
