@@ -27,7 +27,8 @@ from actnerf_lite import geometry as geo
 from actnerf_lite.objects import OBJECT_NAMES
 from actnerf_lite.robot.reach import reachable_share
 from actnerf_lite.robot.trials import flip_trials, move_trials
-from actnerf_lite.robot.workcell import ARM_NAMES, Workcell
+from actnerf_lite.robot.scene import ARM_NAMES
+from actnerf_lite.robot.workcell import Workcell
 
 
 def bench_move_capture(wc: Workcell, views: int, seed: int) -> dict:

@@ -19,7 +19,7 @@ from actnerf_lite.experiments.protocols import LOOSE
 from actnerf_lite.experiments.table3 import TABLES
 from actnerf_lite.objects import load_object
 from actnerf_lite.perception.grasping import best_grasp, gravity_rotation
-from actnerf_lite.robot.workcell import resting_pose
+from actnerf_lite.robot.placement import resting_pose
 
 REPO = Path(__file__).resolve().parents[1]
 

@@ -32,7 +32,7 @@ def test_the_notebook_moves_leave_the_box_standing():
     c = wc.believed_object_pose[:3, 3]
     for i, offset in enumerate([(-0.30, 0.10, 0.20), (-0.15, -0.30, 0.15), (0.30, 0.05, 0.25)]):
         if i == 2:
-            straight = wc.check_path("left", PARK[None])
+            straight = wc.paths.check_path("left", PARK[None])
             assert not straight.ok and "object" in straight.reason  # the path that knocked it over
         mr = wc.move(geo.look_at(c + np.asarray(offset), c))
         assert mr.ok, mr.reason
@@ -56,21 +56,21 @@ def test_a_path_into_the_object_is_refused_with_the_reason():
     wc = Workcell("cheezit", seed=0, image_size=16)
     T_obj = wc.believed_object_pose
     T_in = geo.make_pose(geo.Rotation.from_euler("y", 90, degrees=True).as_matrix(), T_obj[:3, 3])
-    q_in, pe, _ = wc.site_ik("left", "grasp").solve(T_in, PARK, roll_free=False)  # the hand inside the box
+    q_in, pe, _ = wc.ik.site_ik("left", "grasp").solve(T_in, PARK, roll_free=False)  # the hand inside the box
     assert pe < 0.01
-    assert "object" in wc.clearance("left", q_in).reason and not wc.clearance("left", q_in).ok
+    assert "object" in wc.paths.clearance("left", q_in).reason and not wc.paths.clearance("left", q_in).ok
     before = wc.data.qpos.copy()
-    path = wc.plan_joint_path("left", q_in)
+    path = wc.paths.plan_joint_path("left", q_in)
     assert not path.ok and "object" in path.reason
-    into = wc.check_path("left", q_in[None])
+    into = wc.paths.check_path("left", q_in[None])
     assert not into.ok and "where the path ends" in into.reason  # refused at its end, without walking it
     # from a start inside the margins (an arm the guard stopped) the end is no reason by itself: staying put is allowed
-    assert wc.check_path("left", q_in[None], q_from=q_in).ok
+    assert wc.paths.check_path("left", q_in[None], q_from=q_in).ok
     np.testing.assert_array_equal(wc.data.qpos, before)  # checking moved nothing
     # the same configuration with the object believed elsewhere is clear: the object was the reason
     far = T_obj.copy()
     far[1, 3] += 0.6
-    assert wc.clearance("left", q_in, T_obj=far).ok
+    assert wc.paths.clearance("left", q_in, T_obj=far).ok
     wc.close()
 
 
@@ -122,7 +122,7 @@ def test_withdraw_parks_a_stopped_arm_without_knowing_where_the_object_is():
     np.testing.assert_allclose(wc.commanded_q(arm), PARK)
     mm, deg = shift(T0, truth.object_pose())
     assert mm < MAX_SHIFT_MM and deg < MAX_TURN_DEG
-    assert wc._object_at_rest()
+    assert wc.object.at_rest()
     wc.close()
 
 

@@ -9,8 +9,9 @@ import pytest
 from actnerf_lite import geometry as geo
 from actnerf_lite.perception.grasps import Grasp
 from actnerf_lite.robot.flip import LIFT_M, default_grasp
+from actnerf_lite.robot.placement import RESTING_FACES, resting_face, resting_pose
 from actnerf_lite.robot.truth import Truth
-from actnerf_lite.robot.workcell import RESTING_FACES, Workcell, resting_face, resting_pose
+from actnerf_lite.robot.workcell import Workcell
 
 
 @pytest.fixture(scope="module")

@@ -10,8 +10,9 @@ import pytest
 
 from actnerf_lite import geometry as geo
 from actnerf_lite.robot.arms import HOME, PARK, site_pose
+from actnerf_lite.robot.capture import SIGMA_POS_M, SIGMA_ROT_DEG, apply_pose_noise, sample_pose_noise
 from actnerf_lite.robot.truth import Truth
-from actnerf_lite.robot.workcell import SIGMA_POS_M, SIGMA_ROT_DEG, Workcell, apply_pose_noise, sample_pose_noise
+from actnerf_lite.robot.workcell import Workcell
 
 
 @pytest.fixture(scope="module")
@@ -57,7 +58,7 @@ def test_ik_does_not_depend_on_what_was_solved_before(wc):
     fresh.close()
     for other in (view(wc, (-0.1, -0.3, 0.3)), view(wc, (0.05, 0.3, 0.15))):  # unrelated solves in between
         wc.solve_ik("left", other)
-        wc.site_ik("left", "grasp").solve(other, HOME, roll_free=False)
+        wc.ik.site_ik("left", "grasp").solve(other, HOME, roll_free=False)
         np.testing.assert_array_equal(wc.solve_ik("left", T).q, first)
 
 

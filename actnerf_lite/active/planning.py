@@ -125,7 +125,7 @@ class RobotState:
         chosen pose of each branch is then verified by IK with either arm. ``flip_pose``: see the
         class docstring (the loop computes it from the grasp it would flip).
         """
-        from actnerf_lite.robot.workcell import ARM_NAMES
+        from actnerf_lite.robot.scene import ARM_NAMES
 
         def verify(T: np.ndarray) -> bool:
             return any(workcell.solve_ik(a, T).ok for a in ARM_NAMES)

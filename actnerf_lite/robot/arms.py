@@ -1,21 +1,17 @@
-"""Arms: the Panda's constants, joint handles, inverse kinematics with mink, clearance checks and
-min-jerk trajectories.
+"""Arms: the Panda's constants, joint handles, sweep radii and min-jerk trajectories.
 
-IK runs on a small model holding one arm and the table (fast: ~9 DoF), then the solution is
-checked for clearance in the full workcell model (other arm, table, object at its believed pose).
+IK lives in :mod:`actnerf_lite.robot.ik`, clearance checks in :mod:`actnerf_lite.robot.collision`.
 """
 from __future__ import annotations
 
-import copy
 from dataclasses import dataclass
 
-import mink
 import mujoco
 import numpy as np
 
 from actnerf_lite import geometry as geo
 from actnerf_lite.constants import MAX_OPENING_M
-from actnerf_lite.robot.scene import in_subtree
+from actnerf_lite.robot.scene import ARM_NAMES, check_arm, in_subtree
 
 #: Home posture (this model's q6 is the real Panda's q6 minus pi/2).
 HOME = np.array([0.0, -0.785, 0.0, -2.356, 0.0, 0.0, 0.785])
@@ -29,33 +25,18 @@ FINGER_OPEN = MAX_OPENING_M / 2
 PEAK_SPEED = 0.5
 POS_TOL_M = 0.005
 ROT_TOL_DEG = 2.0
-#: Extra IK starts (q2, q4, q6) tried after home: folded close, stretched out, wrist bent.
-SEED_VARIANTS = ((-0.3, -2.8, 1.0), (0.6, -1.6, 0.8), (0.2, -2.2, 1.5))
 
 
-def seed_postures(azimuth: float) -> list[np.ndarray]:
-    """IK starting postures turned toward ``azimuth`` (rad, in the arm's base frame): home first."""
-    home = HOME.copy()
-    home[0] = azimuth
-    out = [home]
-    for q2, q4, q6 in SEED_VARIANTS:
-        v = home.copy()
-        v[[1, 3, 5]] = q2, q4, q6
-        out.append(v)
-    return out
+def other_arm(arm: str) -> str:
+    """The arm that is not ``arm``."""
+    return ARM_NAMES[1] if check_arm(arm) == ARM_NAMES[0] else ARM_NAMES[0]
 
 
-@dataclass
-class IKResult:
-    """Outcome of one IK query. ``q`` is the 7-joint solution (the best found, even when not ok)."""
-
-    ok: bool
-    q: np.ndarray
-    pos_err_m: float
-    rot_err_deg: float
-    reason: str = ""
-    arm: str = ""
-    T_world_cam: np.ndarray | None = None  # forward kinematics of q (the believed camera pose)
+def arm_list(arm: str | None) -> list[str]:
+    """The arms a query names: both for None or ``"either"``, else the one given."""
+    if arm is None or arm == "either":
+        return list(ARM_NAMES)
+    return [check_arm(arm)]
 
 
 @dataclass
@@ -137,178 +118,7 @@ def site_pose(data: mujoco.MjData, site: int) -> np.ndarray:
     return geo.make_pose(data.site_xmat[site].reshape(3, 3), data.site_xpos[site])
 
 
-def gaze_error_deg(T_a: np.ndarray, T_b: np.ndarray) -> float:
-    """Angle between the optical axes (-z) of two camera poses, degrees (roll ignored)."""
-    return float(geo.angle_between_deg(-T_a[:3, 2], -T_b[:3, 2]))
-
-
-# --------------------------------------------------------------------------- IK with mink
-class ArmIK:
-    """Differential IK (mink + daqp) of one arm's wrist-camera site (or another site of link7).
-
-    ``roll_free=True`` (camera views): a position task plus a look-at task toward the point the
-    target pose looks at, so the roll about the optical axis is left free (more poses reach).
-    ``roll_free=False`` (grasping): a full 6-D frame task on the site. Every solve and every
-    forward kinematics call starts from the same full configuration (the model's ``qpos0`` with
-    the arm's joints set), so results do not depend on what was solved before.
-    """
-
-    def __init__(self, model: mujoco.MjModel, arm: str, site: str = "wrist_cam",
-                 max_iters: int = 100, dt: float = 0.2, stall_iters: int = 12,
-                 roll_cost: float = 0.0):
-        self.model = model
-        self.arm = arm
-        self.site = f"{arm}/{site}"
-        self.site_id = model.site(self.site).id
-        self.config = mink.Configuration(model)
-        self.q_base = model.qpos0.copy()
-        self.max_iters = max_iters
-        self.stall_iters = stall_iters
-        self.dt = dt
-        self.pos_task = mink.FrameTask(self.site, "site", position_cost=1.0, orientation_cost=roll_cost)
-        self.frame_task = mink.FrameTask(self.site, "site", position_cost=1.0, orientation_cost=1.0)
-        self.look_task = mink.LookAtTask(self.site, "site", axis=(0.0, 0.0, -1.0), cost=1.0)
-        self.posture = mink.PostureTask(model, cost=1e-3)
-        self.limits = [mink.ConfigurationLimit(model)]
-        jid = [model.joint(f"{arm}/robot:panda0_joint{i}").id for i in range(1, 8)]
-        self.qadr = model.jnt_qposadr[jid]
-        self.lo = model.jnt_range[jid, 0]
-        self.hi = model.jnt_range[jid, 1]
-
-    def _full(self, q7: np.ndarray) -> np.ndarray:
-        q = self.q_base.copy()
-        q[self.qadr] = q7
-        return q
-
-    def fk(self, q7: np.ndarray) -> np.ndarray:
-        """Site pose for joint angles ``q7`` (the IK model's forward kinematics)."""
-        self.config.update(self._full(q7))
-        return self.config.get_transform_frame_to_world(self.site, "site").as_matrix()
-
-    def solve(self, T_target: np.ndarray, q_init: np.ndarray, roll_free: bool = True,
-              look_dist: float = 0.4, posture: np.ndarray | None = None,
-              pos_tol: float = 0.002, rot_tol_deg: float = 0.5) -> tuple[np.ndarray, float, float]:
-        """Run IK from ``q_init`` toward ``T_target``; returns (q7, position error m, rotation
-        error deg). The rotation error is the gaze-axis error when ``roll_free``."""
-        self.config.update(self._full(np.clip(q_init, self.lo, self.hi)))
-        self.posture.set_target(self._full(q_init if posture is None else posture))
-        target = mink.SE3.from_matrix(T_target)
-        if roll_free:
-            self.pos_task.set_target(target)
-            self.look_task.set_target(T_target[:3, 3] - look_dist * T_target[:3, 2])
-            tasks = [self.pos_task, self.look_task, self.posture]
-        else:
-            self.frame_task.set_target(target)
-            tasks = [self.frame_task, self.posture]
-        best, best_it = (np.inf, None), 0
-        for it in range(self.max_iters):
-            T = self.config.get_transform_frame_to_world(self.site, "site").as_matrix()
-            pe, re = self._errors(T, T_target, roll_free)
-            score = pe + re * 0.0025  # 1 degree ~ 2.5 mm
-            if score < 0.98 * best[0]:
-                best_it = it
-            if score < best[0]:
-                best = (score, (self.config.q[self.qadr].copy(), pe, re))
-            if (pe < pos_tol and re < rot_tol_deg) or it - best_it > self.stall_iters:
-                break
-            vel = mink.solve_ik(self.config, tasks, self.dt, "daqp", damping=1e-3, limits=self.limits)
-            self.config.integrate_inplace(vel, self.dt)
-        return best[1]
-
-    @staticmethod
-    def _errors(T: np.ndarray, T_target: np.ndarray, roll_free: bool) -> tuple[float, float]:
-        pe = float(np.linalg.norm(T[:3, 3] - T_target[:3, 3]))
-        re = gaze_error_deg(T, T_target) if roll_free else geo.pose_error(T, T_target)[0]
-        return pe, re
-
-
-# --------------------------------------------------------------------------- clearance
-class CollisionChecker:
-    """Clearance of arm configurations, on a copy of the full model in which every geom carries
-    the detection margin ``detect_m``: MuJoCo then reports each pair of geoms closer than that,
-    with its signed distance (negative: penetration). The live model is left untouched.
-
-    ``arm_of_geom`` (ngeom,) holds each geom's arm index (-1: not an arm's), ``object_geoms`` the
-    object's geoms.
-    """
-
-    def __init__(self, model: mujoco.MjModel, arm_of_geom: np.ndarray, object_geoms: np.ndarray,
-                 detect_m: float, tol: float = 1e-3):
-        self.model = copy.deepcopy(model)
-        self.model.geom_margin[:] = detect_m
-        self.model.geom_gap[:] = 0.0
-        self.data = mujoco.MjData(self.model)
-        self.arm_of_geom = np.asarray(arm_of_geom, int)
-        self.is_object = np.zeros(model.ngeom, bool)
-        self.is_object[object_geoms] = True
-        self.detect_m = detect_m
-        self.tol = tol
-
-    def slack(self, qpos: np.ndarray, arm: int, allow: np.ndarray | None = None, object_margin: float = 0.0,
-              env_margin: float = 0.0) -> tuple[float, str]:
-        """(smallest slack m, the pair it belongs to) of arm index ``arm`` at ``qpos``.
-
-        A pair's slack is its distance minus the clearance it needs: ``object_margin`` from the
-        object, ``env_margin`` from everything else (table, floor, the other arm), and no
-        penetration deeper than ``tol`` between two parts of the arm itself. Negative slack is a
-        violation; pairs with both geoms in ``allow`` are ignored; (inf, "") when nothing is near.
-        """
-        if max(object_margin, env_margin) > self.detect_m + 1e-12:
-            raise ValueError(f"margins above the detection margin {self.detect_m} m cannot be checked")
-        g, dist = self._contacts(qpos)
-        if len(g) == 0:
-            return np.inf, ""
-        owner = self.arm_of_geom[g]
-        mine = owner == arm
-        other = np.where(mine[:, 0], g[:, 1], g[:, 0])
-        need = np.where(self.is_object[other], object_margin, env_margin)
-        need = np.where(mine.all(axis=1), -self.tol, need)
-        ignore = ~mine.any(axis=1)
-        if allow is not None:
-            ignore |= np.isin(g, allow).all(axis=1)
-        return self._smallest(g, np.where(ignore, np.inf, dist - need))
-
-    def nearest(self, qpos: np.ndarray, a: np.ndarray, b: np.ndarray) -> tuple[float, str]:
-        """(distance, pair) of the closest pair between geom masks ``a`` and ``b`` (ngeom,) at
-        ``qpos``, among pairs within the detection margin; (inf, "") when none is."""
-        g, dist = self._contacts(qpos)
-        hit = (a[g[:, 0]] & b[g[:, 1]]) | (a[g[:, 1]] & b[g[:, 0]])
-        return self._smallest(g, np.where(hit, dist, np.inf))
-
-    def _contacts(self, qpos: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Geom pairs (n, 2) within the detection margin at ``qpos`` and their distances (n,)."""
-        d = self.data
-        d.qpos[:] = qpos
-        mujoco.mj_kinematics(self.model, d)
-        mujoco.mj_collision(self.model, d)
-        if d.ncon == 0:
-            return np.zeros((0, 2), int), np.zeros(0)
-        return d.contact.geom.copy(), d.contact.dist.copy()
-
-    def _smallest(self, g: np.ndarray, values: np.ndarray) -> tuple[float, str]:
-        """(smallest value, its pair's names), or (inf, "") when there is none (or all are inf)."""
-        if len(values) == 0 or not np.isfinite(values.min()):
-            return np.inf, ""
-        i = int(np.argmin(values))
-        return float(values[i]), f"{geom_name(self.model, int(g[i, 0]))} / {geom_name(self.model, int(g[i, 1]))}"
-
-
-def geom_name(model: mujoco.MjModel, g: int) -> str:
-    """A geom's name, or its body's when the geom has none (the Panda's meshes)."""
-    return model.geom(g).name or model.body(model.geom_bodyid[g]).name
-
-
 # --------------------------------------------------------------------------- paths and trajectories
-@dataclass
-class Clearance:
-    """Outcome of a clearance check of a configuration or a joint path: ``slack_m`` is the
-    smallest distance beyond the required margins (negative: too close)."""
-
-    ok: bool
-    reason: str
-    slack_m: float = float("inf")
-
-
 @dataclass
 class JointPath:
     """A checked joint path of one arm: ``waypoints`` (K, 7) after its start (K = 0: it stays)."""

@@ -12,8 +12,9 @@ solution; arms, approach sides, wrist rolls, several IK solutions of the grasp p
 wrist-roll room first) and both roll directions are tried in turn, and the first plan whose whole
 joint path passes the workcell's clearance checks (with the object where it would be: at rest
 before, in the hand while carried, at the intended pose after) is executed. Planning uses only
-the workcell's public primitives (:meth:`Workcell.clearance`, :meth:`Workcell.check_path`,
-:meth:`Workcell.plan_joint_path`, :meth:`Workcell.plan_park`, :meth:`Workcell.site_ik`, ...)
+the workcell's public primitives (:meth:`PathPlanner.clearance`, :meth:`PathPlanner.check_path`,
+:meth:`PathPlanner.plan_joint_path`, :meth:`PathPlanner.plan_park` of ``wc.paths``,
+:meth:`WristIK.site_ik` of ``wc.ik``, the guarded trajectories of ``wc.servos``, ...)
 and what the robot knows (the believed object pose and the grasp).
 
 The outcome (``FlipResult.ok`` and the errors against the intended pose) is measured on the true
@@ -228,7 +229,7 @@ class FlipPlanner:
 
     def __init__(self, wc) -> None:
         self.wc = wc
-        self.ik = {a: wc.site_ik(a, "grasp", max_iters=80) for a in wc.arms}
+        self.ik = {a: wc.ik.site_ik(a, "grasp", max_iters=80) for a in wc.arms}
 
     # ---------------------------------------------------------------- planning
     def plan(self, grasp: Grasp) -> FlipPlan:
@@ -270,7 +271,7 @@ class FlipPlanner:
         approaches = [-side] if offset > 0.01 else [side] if offset < -0.01 else [side, -side]
         reasons = []
         for arm in wc.arms:
-            park = wc.plan_park(arm)
+            park = wc.paths.plan_park(arm)
             if not park.ok:
                 reasons.append(park.reason)
                 continue
@@ -296,14 +297,14 @@ class FlipPlanner:
         end of its range first, so that the 180-degree roll has room."""
         wc = self.wc
         sols: list[np.ndarray] = []
-        for seed in wc.seed_postures(arm, T[:3, 3]):
+        for seed in wc.ik.seed_postures(arm, T[:3, 3]):
             for q7 in (2.4, -2.4):
                 q0 = seed.copy()
                 q0[6] = q7
                 q, pe, re = self.ik[arm].solve(T, q0, roll_free=False, posture=q0)
                 if pe > POS_TOL_M or re > ROT_TOL_DEG:
                     continue
-                if not wc.clearance(arm, q, allow=self._grip(arm), object_margin=0.0,
+                if not wc.paths.clearance(arm, q, allow=self._grip(arm), object_margin=0.0,
                                     env_margin=FLIP_ENV_MARGIN_M).ok:
                     continue
                 if all(np.max(np.abs(q - other)) > 0.3 for other in sols):
@@ -363,8 +364,8 @@ class FlipPlanner:
         descent, insertion = qb[len(to_pre):][::-1], qb[:len(to_pre)][::-1]  # high -> pre, pre -> grasp
         i_out = len(carry)
         i_up = i_out + len(to_out)
-        via_in = wc.plan_joint_path(arm, descent[0], T_obj=T_wo)
-        via_out = wc.plan_joint_path(arm, PARK, q_from=qf[-1], T_obj=T_int)
+        via_in = wc.paths.plan_joint_path(arm, descent[0], T_obj=T_wo)
+        via_out = wc.paths.plan_joint_path(arm, PARK, q_from=qf[-1], T_obj=T_int)
         for path, what in ((via_in, "to the approach"), (via_out, "back to park")):
             if not path.ok:
                 return FlipPlan(False, f"{arm}: no clear joint path {what}: {path.reason}", arm)
@@ -382,7 +383,7 @@ class FlipPlanner:
             ("rise", qf[i_up:], qf[i_up - 1], T_int, free, 0.0),
         ]
         for what, way, q_from, T_obj, margins, carry_r in checks:
-            res = wc.check_path(arm, way, q_from=q_from, T_obj=T_obj, carry_radius_m=carry_r, **margins)
+            res = wc.paths.check_path(arm, way, q_from=q_from, T_obj=T_obj, carry_radius_m=carry_r, **margins)
             if not res.ok:
                 return FlipPlan(False, f"{arm}: {what}: {res.reason}", arm)
         n_lift, n_roll = len(_line(R, g, lift)), len(R_roll)
@@ -449,17 +450,17 @@ class FlipPlanner:
         arm = plan.arm
         fingers = wc.arms[arm].finger_geoms
         out = _Run()
-        run = wc.run_path(plan.park)
+        run = wc.servos.run_path(plan.park)
         if not run.ok:
             out.stopped = f"parking the other arm: {run.reason}"
             return out
         if wc.finger_command(arm) < FINGER_OPEN:
-            wc.run_joint_trajectory({}, fingers={arm: FINGER_OPEN}, settle_s=0.2, allow_touch=fingers)
+            wc.servos.run_joint_trajectory({}, fingers={arm: FINGER_OPEN}, settle_s=0.2, allow_touch=fingers)
         z0 = truth.object_pose()[2, 3]
 
         def let_go(reason: str) -> None:
             out.lost = reason
-            wc.run_joint_trajectory({}, fingers={arm: FINGER_OPEN}, settle_s=0.4, guard=False)
+            wc.servos.run_joint_trajectory({}, fingers={arm: FINGER_OPEN}, settle_s=0.4, guard=False)
 
         for seg in plan.segments:
             if out.lost and seg.carry:
@@ -469,13 +470,13 @@ class FlipPlanner:
                 if out.lost:
                     let_go(out.lost)
                 continue
-            run = wc.run_joint_trajectory({arm: seg.q}, peak_speed=seg.speed, settle_s=0.1, guard=not seg.carry,
+            run = wc.servos.run_joint_trajectory({arm: seg.q}, peak_speed=seg.speed, settle_s=0.1, guard=not seg.carry,
                                           allow_touch=fingers)
             if not run.ok:
                 out.stopped = f"{seg.name}: {run.reason}"
                 return out
             if seg.fingers is not None:
-                wc.run_joint_trajectory({}, fingers={arm: seg.fingers}, settle_s=0.4, guard=False)
+                wc.servos.run_joint_trajectory({}, fingers={arm: seg.fingers}, settle_s=0.4, guard=False)
             if seg.name == "lift":
                 out.lift_m = float(truth.object_pose()[2, 3] - z0)
                 if out.lift_m < 0.5 * LIFT_M:

@@ -119,7 +119,7 @@ def place_arm_between(wc: Workcell, capturing_arm: str, frac: float = 0.55) -> b
     other = "right" if capturing_arm == "left" else "left"
     c = wc.believed_object_pose[:3, 3]
     p = c + frac * (wc.camera_pose(capturing_arm)[:3, 3] - c)
-    res = wc._solve(other, geo.look_at(p[None], c)[0])
+    res = wc.solve_ik(other, geo.look_at(p[None], c)[0])
     wc.data.qpos[wc.arms[other].qpos] = res.q
     mujoco.mj_forward(wc.model, wc.data)
     return bool(res.pos_err_m < 0.005)

@@ -19,11 +19,11 @@ class Truth:
 
     def object_pose(self) -> np.ndarray:
         """True ``T_world_obj`` of the object body (origin at its bounding-box centre)."""
-        return self._wc._true_object_pose()
+        return self._wc.object.true_pose()
 
     def object_velocity(self) -> np.ndarray:
         """True linear and angular velocity of the object's free joint, (6,)."""
-        d = self._wc._obj_dof
+        d = self._wc.parts.obj_dof
         return self._wc.data.qvel[d:d + 6].copy()
 
     def object_up_axis(self) -> np.ndarray:
@@ -37,7 +37,7 @@ class Truth:
     def last_camera_pose(self, arm: str) -> np.ndarray | None:
         """The camera pose the last capture of ``arm`` was rendered from (the reached pose, or
         with ``pose_noise=True`` its perturbation), or None."""
-        T = self._wc._last_true_cam.get(arm)
+        T = self._wc.cameras.last_true_cam.get(arm)
         return None if T is None else T.copy()
 
     def object_geom_ids(self) -> np.ndarray:
