@@ -283,6 +283,14 @@ class LoopConfig:
     as the authors' protocol does), warm-started training. Budgets are counts (steps,
     iterations), so a seed gives the same run on a busy or a quiet machine; ``budget`` stops
     before the action whose cost Gamma (eq. 8, alpha_3 per flip) would exceed it.
+
+    The stages' settings are nested, each stated once: ``fit`` (the learner's training), ``planner``
+    (ours' next-best-action search, its uncertainty ``measure`` (Table II) and alpha_3, the
+    ``flip_cost`` every policy and the loop charge per flip), ``grasp`` (the grasp check before a
+    flip) and ``recovery`` (the pose re-acquisition after it; default the loop's preset
+    :meth:`RecoveryConfig.loop`, its ``seed`` drawn from the run's own "recovery" stream). ``flip`` is
+    the one flip switch: ``planner.allow_flip`` stays True (the loop offers a flip only while one is
+    allowed). :meth:`from_dict` rebuilds one from ``dataclasses.asdict`` values (a saved config.json).
     """
 
     object: str = "cheezit"
@@ -294,7 +302,6 @@ class LoopConfig:
     seed: int = 0
     budget: float | None = None  # cumulative Gamma; paper V-C: 2 without flip, 3 with
     masks: str = "classical"  # "classical" segmenter or "sim" (the simulator's ids)
-    measure: str = "rgb"  # the uncertainty measure of ours (Table II)
     initial_views: int = 5
     views_per_iteration: int = 2
     perturb_pos_m: float = 0.007
@@ -323,3 +330,38 @@ class LoopConfig:
     min_views_before_flip: int = field(default_factory=lambda: fast_or(9, 0))
     # torch threads (None: torch's choice; sweeps use 1, see actnerf_lite.experiments.sweeps)
     threads: int | None = None
+    fit: FitConfig = field(default_factory=FitConfig)
+    planner: PlannerConfig = field(default_factory=PlannerConfig)
+    grasp: GraspConfig = field(default_factory=GraspConfig)
+    recovery: RecoveryConfig = field(default_factory=RecoveryConfig.loop)
+
+    @classmethod
+    def from_dict(cls, values: dict) -> "LoopConfig":
+        """A LoopConfig from ``dataclasses.asdict`` values, e.g. read back from JSON: the nested
+        stages' dicts become their classes and JSON lists the tuples they were."""
+        return _from_dict(cls, values)
+
+
+def _from_dict(cls: type, values: dict):
+    """``cls(**values)`` with nested config dataclasses rebuilt and lists turned back into tuples
+    where the field is a tuple."""
+    import typing
+    from dataclasses import is_dataclass
+
+    hints = typing.get_type_hints(cls)
+    out = {}
+    for name, value in values.items():
+        hint = hints.get(name)
+        if is_dataclass(hint) and isinstance(value, dict):
+            value = _from_dict(hint, value)
+        elif isinstance(value, list) and _is_tuple(hint):
+            value = tuple(value)
+        out[name] = value
+    return cls(**out)
+
+
+def _is_tuple(hint) -> bool:
+    """Whether a field's type is a tuple (``tuple[...]``, alone or with None)."""
+    import typing
+
+    return hint is tuple or typing.get_origin(hint) is tuple or any(_is_tuple(a) for a in typing.get_args(hint))

@@ -20,7 +20,7 @@ from unittest import mock
 
 import numpy as np
 
-from actnerf_lite.active import loop as loop_module
+from actnerf_lite.active import guard
 from actnerf_lite.active.loop import ActiveLearningLoop
 from actnerf_lite.configs import LoopConfig
 from actnerf_lite.robot.trials import occluding_captures
@@ -33,7 +33,7 @@ def run_variant(cfg: LoopConfig, out: Path, occluder: bool, handling: bool, from
     occ = (occluding_captures(loop.wc, lambda: loop.iteration + 1 >= from_iteration, frac) if occluder
            else nullcontext())
     off = [mock.patch.object(type(loop.wc), "robot_pixels", lambda self, cap: np.zeros(cap.seg.shape, bool)),
-           mock.patch.object(loop_module, "GUARD_DROP_DB", float("inf"))] if not handling else []
+           mock.patch.object(guard, "GUARD_DROP_DB", float("inf"))] if not handling else []
     try:
         with occ:
             for p in off:

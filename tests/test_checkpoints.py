@@ -121,6 +121,49 @@ def test_a_checkpoint_of_an_earlier_version_still_resumes(tmp_path):
     assert sorted(p.name for p in root.iterdir()) == ["iteration_004"]
 
 
+
+def test_the_loop_state_is_checkpointed_whole_and_an_older_layout_is_refused(tmp_path):
+    """Every LoopState field comes back from its checkpoint as it was (arrays, views, streams,
+    records); a checkpoint whose loop state has no layout tag (the loop before LoopState) is refused
+    on resume with what to do, before anything is loaded."""
+    from dataclasses import fields
+
+    from actnerf_lite.active.state import LoopState
+    from actnerf_lite.cameras import Intrinsics
+    from actnerf_lite.nerf.dataset import ViewDataset
+
+    intr = Intrinsics(8, 8, 45.0)
+    dataset = ViewDataset()
+    rng = np.random.default_rng(0)
+    for g in (0, 1):
+        dataset.add(rng.integers(0, 256, (8, 8, 3)).astype(np.uint8), rng.random((8, 8)) > 0.5, np.eye(4), intr,
+                    True, g, known=rng.random((8, 8)) > 0.2)
+    views, policy = np.random.default_rng(1), np.random.default_rng(2)
+    views.random(3)
+    state = LoopState(dataset, views, policy, np.eye(4), iteration=2, cost=1.25, flips_done=1, pose_group=1,
+                      group_pose=np.eye(4) * 2, stop_reason="", guard_views=np.arange(2), records=[{"iteration": 0}],
+                      seconds={"train": 1.5}, replay_frames=[np.zeros(3), np.ones(3)], replay_labels=["0:", "1:move"],
+                      next_frame_time=0.4)
+    arrays, plain = state.to_checkpoint()
+    folder = RunFolder(tmp_path)
+    folder.save_checkpoint("iteration_002", {"w": torch.zeros(1)}, arrays, plain)
+    _, arrays, plain = folder.load_checkpoint()
+    back = LoopState.from_checkpoint(arrays, plain, intr, tmp_path)
+    for f in fields(LoopState):
+        a, b = getattr(state, f.name), getattr(back, f.name)
+        if f.name == "dataset":
+            for va, vb in zip(a.views, b.views, strict=True):
+                assert np.array_equal(np.round(va.rgb * 255), np.round(vb.rgb * 255)) and va.group == vb.group
+                assert np.array_equal(va.mask, vb.mask) and np.array_equal(va.known_mask, vb.known_mask)
+        elif f.name.endswith("_rng"):
+            assert a.random() == b.random(), f.name
+        else:
+            assert np.array_equal(np.asarray(a), np.asarray(b)) if f.name in ("group_pose", "truth_ref", "guard_views",
+                                                                              "replay_frames") else a == b, f.name
+    old = {k: v for k, v in plain.items() if k != "layout"}
+    with pytest.raises(ValueError, match="written by an older kit.*Finish it with the kit that started it"):
+        LoopState.from_checkpoint(arrays, old, intr, tmp_path)
+
 # ---------------------------------------------------------------------------------------- a real kill -9
 CHILD = """
 import sys

@@ -39,3 +39,27 @@ def test_zero_means_zero():
     assert RecoveryConfig(n_starts=0).n_starts == 0
     assert GraspConfig(threshold=0.0).threshold == 0.0
     assert PlannerConfig(flip_cost=0.0, lam=0.0).flip_cost == 0.0
+
+
+def test_a_nested_loop_config_round_trips_through_its_saved_config_json(tmp_path):
+    """LoopConfig holds the stages' settings (fit, planner, grasp, recovery: the loop's preset);
+    config.json gives back the same config, tuples included, and a folder written before the
+    nesting has its flat ``measure`` read as ``planner.measure``."""
+    import json
+    from dataclasses import asdict, replace
+
+    from actnerf_lite.active.loop import default_run_dir, saved_config
+    from actnerf_lite.configs import LoopConfig
+    from actnerf_lite.runfolder import RunFolder
+
+    cfg = LoopConfig(planner=replace(PlannerConfig(), measure="entropy", shell=(0.9, 1.1)), seed=3)
+    assert cfg.recovery == RecoveryConfig.loop() and LoopConfig().planner.measure == "rgb"
+    folder = RunFolder(tmp_path / "new")
+    folder.create({"loop": asdict(cfg)})
+    back = saved_config(folder)
+    assert back == cfg and back.planner.shell == (0.9, 1.1) and isinstance(back.recovery.optimisers, tuple)
+    assert default_run_dir(back).name == "cheezit_ours_entropy_flip_s3"
+    old = {k: v for k, v in asdict(LoopConfig()).items() if k not in ("fit", "planner", "grasp", "recovery")}
+    (tmp_path / "old").mkdir()
+    (tmp_path / "old" / "config.json").write_text(json.dumps({"loop": {**old, "measure": "total"}}))
+    assert saved_config(RunFolder(tmp_path / "old")).planner.measure == "total"

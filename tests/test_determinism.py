@@ -67,13 +67,13 @@ def test_run_streams_are_distinct_and_stable():
 def _offer_a_flip_at_once(real_check):
     """The real grasp check (its score stays in the records), offering the default grasp's flip
     when no grasp passes yet, so that a short segment goes through a flip."""
-    def check(loop):
+    def check(wc, learner, config):
         from actnerf_lite.robot.flip import default_grasp, intended_flip_pose
 
-        grasp, pose, info = real_check(loop)
+        grasp, pose, info = real_check(wc, learner, config)
         if pose is None:
-            grasp = default_grasp(loop.wc.obj, loop.wc.believed_object_pose)
-            pose = intended_flip_pose(grasp, loop.wc.believed_object_pose, loop.wc.obj, loop.wc.layout)
+            grasp = default_grasp(wc.obj, wc.believed_object_pose)
+            pose = intended_flip_pose(grasp, wc.believed_object_pose, wc.obj, wc.layout)
             info = {**info, "flip_possible": True, "forced": True}
         return grasp, pose, info
     return check
@@ -105,10 +105,10 @@ def test_full_size_run_through_the_flip_is_identical_beside_a_busy_cpu(tmp_path,
     """Full size (64 px, 5 members, the real steps and candidate counts): the start, the flip at
     iteration 1 and two iterations after it, once alone and once beside a process spinning on a
     core; the records (and the final metrics) must be equal to the bit."""
-    from actnerf_lite.active.loop import ActiveLearningLoop
+    from actnerf_lite.active import reorientation
 
     monkeypatch.delenv("ACTNERF_FAST", raising=False)
-    monkeypatch.setattr(ActiveLearningLoop, "_grasp_check", _offer_a_flip_at_once(ActiveLearningLoop._grasp_check))
+    monkeypatch.setattr(reorientation, "grasp_check", _offer_a_flip_at_once(reorientation.grasp_check))
     cfg = replace(LoopConfig(), policy="random", min_views_before_flip=0, iterations=3, eval_every=3, n_validation=8)
     assert cfg.image_size == 64 and cfg.members == 5 and cfg.steps_per_iteration == 40 and cfg.initial_steps == 300
     quiet = _run_segment(cfg, tmp_path / "quiet")
@@ -126,9 +126,9 @@ def test_full_size_run_through_the_flip_is_identical_beside_a_busy_cpu(tmp_path,
 @pytest.mark.parametrize("policy", ["ours", "random", "furthest", "activenerf", "fisherrf"])
 def test_every_policy_gives_the_same_records_beside_a_busy_cpu(tmp_path, monkeypatch, policy):
     """Each policy, small sizes, through its flip (the robot's own, or ActiveNeRF's external one)."""
-    from actnerf_lite.active.loop import ActiveLearningLoop
+    from actnerf_lite.active import reorientation
 
-    monkeypatch.setattr(ActiveLearningLoop, "_grasp_check", _offer_a_flip_at_once(ActiveLearningLoop._grasp_check))
+    monkeypatch.setattr(reorientation, "grasp_check", _offer_a_flip_at_once(reorientation.grasp_check))
     cfg = LoopConfig(object="rubiks", policy=policy, flip=True, iterations=2, image_size=32, members=3,
                      initial_steps=30, steps_per_iteration=8, eval_every=2, n_validation=8, masks="sim",
                      min_views_before_flip=0)

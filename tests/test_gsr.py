@@ -12,7 +12,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from actnerf_lite.configs import GSRConfig, LoopConfig
+from actnerf_lite.configs import GSRConfig, LoopConfig, PlannerConfig
 from actnerf_lite.constants import MIN_GRASP_HEIGHT_M
 from actnerf_lite.experiments.gsr import OUTCOMES, graspable_faces, gsr, gsr_table, placements
 from actnerf_lite.experiments.protocols import LOOSE
@@ -211,7 +211,8 @@ def test_each_run_variant_is_its_own_row(tmp_path):
         return run_label(folder)
 
     assert label() == "ours_flip" and label(flip=False) == "ours" and label(policy="random") == "random_flip"
-    assert label(refine_pose=False) == "ours_flip_norefine" and label(measure="entropy", flip=False) == "ours_entropy"
+    assert label(refine_pose=False) == "ours_flip_norefine"
+    assert label(planner=PlannerConfig(measure="entropy"), flip=False) == "ours_entropy"
     assert label(budget=3.0) == "ours_flip_b3" and label(min_views_before_flip=4) == "ours_flip_minviews4"
 
 

@@ -11,6 +11,7 @@ import numpy as np
 import pytest
 
 from actnerf_lite import geometry as geo
+from actnerf_lite.active import reorientation
 from actnerf_lite.active.loop import ActiveLearningLoop, default_run_dir, ensure_run, run
 from actnerf_lite.configs import LoopConfig
 from actnerf_lite.runfolder import RunFolder
@@ -200,17 +201,17 @@ def test_a_real_flip_of_the_grasp_the_model_scored(tmp_path, monkeypatch):
     assert T_true[2, 2] < -0.9  # the simulator's truth: turned over
 
 
-def _always_the_default_grasp(loop):
+def _always_the_default_grasp(wc, learner, config):
     """A grasp check that always offers the flip of the workcell's default grasp."""
     from actnerf_lite.robot.flip import default_grasp, intended_flip_pose
 
-    grasp = default_grasp(loop.wc.obj, loop.wc.believed_object_pose)
-    pose = intended_flip_pose(grasp, loop.wc.believed_object_pose, loop.wc.obj, loop.wc.layout)
+    grasp = default_grasp(wc.obj, wc.believed_object_pose)
+    pose = intended_flip_pose(grasp, wc.believed_object_pose, wc.obj, wc.layout)
     return grasp, pose, {"flip_possible": True, "score": float("nan"), "threshold": float("nan")}
 
 
 def test_the_underside_is_learned_after_a_flip(tmp_path, monkeypatch):
-    monkeypatch.setattr(ActiveLearningLoop, "_grasp_check", _always_the_default_grasp)
+    monkeypatch.setattr(reorientation, "grasp_check", _always_the_default_grasp)
     # the Cheez-It box at 48 px: big enough in the image for a 5 degree turn to show
     cfg = tiny(object="cheezit", policy="random", flip=True, iterations=3, eval_every=1, image_size=48,
                initial_steps=100, steps_per_iteration=20)
@@ -235,7 +236,7 @@ def test_the_underside_is_learned_after_a_flip(tmp_path, monkeypatch):
 
 
 def test_the_flip_waits_until_the_model_has_enough_views_to_reacquire_the_pose(tmp_path, monkeypatch):
-    monkeypatch.setattr(ActiveLearningLoop, "_grasp_check", _always_the_default_grasp)
+    monkeypatch.setattr(reorientation, "grasp_check", _always_the_default_grasp)
     # random flips at the first offer; 5 initial views and 2 per iteration reach 9 at iteration 3
     run(tiny(flip=True, iterations=3, min_views_before_flip=9), tmp_path / "w")
     records = RunFolder(tmp_path / "w").records()
@@ -309,7 +310,7 @@ def test_activenerf_gets_the_protocols_external_flip_with_the_true_pose(tmp_path
 
 
 def test_the_oracle_pose_ablation_believes_the_true_pose_after_the_flip(tmp_path, monkeypatch):
-    monkeypatch.setattr(ActiveLearningLoop, "_grasp_check", _always_the_default_grasp)
+    monkeypatch.setattr(reorientation, "grasp_check", _always_the_default_grasp)
     cfg = tiny(object="cheezit", policy="random", flip=True, iterations=1, oracle_pose=True)
     assert default_run_dir(cfg, tmp_path).name == "cheezit_random_flip_s0_oracle"
     run(cfg, tmp_path / "o")
@@ -330,7 +331,7 @@ def test_a_flip_stopped_by_the_guard_withdraws_the_arm_before_the_recovery(tmp_p
     from actnerf_lite.robot.flip import FlipResult, intended_flip_pose
     from actnerf_lite.robot.workcell import Workcell
 
-    monkeypatch.setattr(ActiveLearningLoop, "_grasp_check", _always_the_default_grasp)
+    monkeypatch.setattr(reorientation, "grasp_check", _always_the_default_grasp)
     calls = []
 
     def stopped_flip(self, grasp=None):  # the guard stopped the retreat; nothing else moved

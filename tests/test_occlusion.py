@@ -8,6 +8,7 @@ import numpy as np
 import torch
 
 from actnerf_lite import geometry as geo
+from actnerf_lite.active import reorientation
 from actnerf_lite.active.loop import ActiveLearningLoop
 from actnerf_lite.cameras import Intrinsics
 from actnerf_lite.configs import LoopConfig
@@ -101,11 +102,11 @@ def test_captures_behind_the_other_arm_no_longer_lower_validation_psnr(tmp_path)
     assert all(r["psnr"]["psnr"] > before - 1.0 for r in occluded[2:]), [r["psnr"] for r in occluded]
 
 
-def _the_default_grasp(loop):
+def _the_default_grasp(wc, learner, config):
     from actnerf_lite.robot.flip import default_grasp, intended_flip_pose
 
-    grasp = default_grasp(loop.wc.obj, loop.wc.believed_object_pose)
-    pose = intended_flip_pose(grasp, loop.wc.believed_object_pose, loop.wc.obj, loop.wc.layout)
+    grasp = default_grasp(wc.obj, wc.believed_object_pose)
+    pose = intended_flip_pose(grasp, wc.believed_object_pose, wc.obj, wc.layout)
     return grasp, pose, {"flip_possible": True, "score": float("nan"), "threshold": float("nan")}
 
 
@@ -125,7 +126,7 @@ def test_a_flip_that_turns_the_object_part_way_never_lowers_validation_psnr(tmp_
         return FlipResult(False, "not turned over: the up-axis is 90 deg from the flipped direction", T_intended,
                           "left", 0.1, 2.0)
 
-    monkeypatch.setattr(ActiveLearningLoop, "_grasp_check", _the_default_grasp)
+    monkeypatch.setattr(reorientation, "grasp_check", _the_default_grasp)
     monkeypatch.setattr(Workcell, "flip", quarter_turn)
     cfg = replace(LoopConfig(), object="cheezit", policy="random", flip=True, iterations=3, eval_every=1,
                   min_views_before_flip=0)
@@ -154,7 +155,7 @@ def test_the_collapse_guard_rolls_back_an_iteration_that_wrecks_the_model(tmp_pa
     object (or an occluder nothing labelled): two such views carve the box away. Training on them
     wrecks the guard views; the loop warns, rolls back, sets the two captures aside and keeps
     learning without them."""
-    from actnerf_lite.active import loop as loop_module
+    from actnerf_lite.active import guard
     from actnerf_lite.robot.workcell import Capture
 
     cfg = replace(LoopConfig(), object="cheezit", policy="random", flip=False, iterations=3, eval_every=1,
@@ -179,7 +180,7 @@ def test_the_collapse_guard_rolls_back_an_iteration_that_wrecks_the_model(tmp_pa
     assert "collapse guard" in bad["warning"], bad.get("guard")
     assert [a["reason"] for a in bad["set_aside"]] == ["collapse"] * cfg.views_per_iteration
     assert bad["views"] == recs[1]["views"], "the wrecking captures are out of the training set"
-    drop = loop_module.GUARD_DROP_DB
+    drop = guard.GUARD_DROP_DB
     assert bad["guard"]["rolled_back_from"] < recs[1]["guard"]["psnr"] - drop <= bad["guard"]["psnr"]
     assert recs[3]["views"] == recs[1]["views"] + cfg.views_per_iteration  # learning goes on
     aside = (tmp_path / "g" / "captures" / "set_aside.jsonl").read_text().splitlines()

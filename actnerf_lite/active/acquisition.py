@@ -64,11 +64,12 @@ def candidate_poses(model, dataset, state: pl.RobotState, score_intr: Intrinsics
 
 def ranked_action(state: pl.RobotState, T_world: np.ndarray, T_obj: np.ndarray, scores: np.ndarray,
                   counts: dict[str, int], t0: float, n_alternatives: int,
-                  T_world_obj_after: np.ndarray | None = None, note: str = "") -> pl.Action:
+                  T_world_obj_after: np.ndarray | None = None, note: str = "",
+                  flip_cost: float = pl.FLIP_COST) -> pl.Action:
     """The highest-scored candidate as an Action (a flip when ``T_world_obj_after`` is given).
 
     ``U`` is the policy's own score, ``L = -U`` (cost plays no part: ``lam`` = 0), ``Gamma`` the
-    eq. (8) cost of the move (plus alpha_3 for a flip); ``alternatives_obj`` holds the next
+    eq. (8) cost of the move (plus alpha_3, ``flip_cost``, for a flip); ``alternatives_obj`` holds the next
     ``n_alternatives`` candidates (object frame after the action), best first.
     """
     scores = np.asarray(scores, float)
@@ -78,7 +79,7 @@ def ranked_action(state: pl.RobotState, T_world: np.ndarray, T_obj: np.ndarray, 
     best = int(order[0])
     arm = state.arm_for(T_world[best][None])[0]
     flip = T_world_obj_after is not None
-    gamma = pl.move_cost(state.arm_cameras[arm], T_world[best]) + (pl.FLIP_COST if flip else 0.0)
+    gamma = pl.move_cost(state.arm_cameras[arm], T_world[best]) + (flip_cost if flip else 0.0)
     U = float(scores[best])
     action = pl.Action(kind="flip" if flip else "move", arm=arm, T_obj_cam=T_obj[best].copy(),
                        T_world_cam=T_world[best].copy(), U=U, Gamma=gamma, L=-U,

@@ -363,7 +363,13 @@ class ActiveNeRFPolicy:
     config: AcquisitionConfig | None = None
     flip_at_iteration: int = 10
     name: str = "activenerf"
-    learner: str = "activenerf"  # the loop trains an ActiveNeRF learner for this policy (others: the ensemble)
+    learner: str = "activenerf"  # the loop trains an ActiveNeRF learner (actnerf_lite.active.learners)
+
+    @classmethod
+    def for_loop(cls, cfg) -> "ActiveNeRFPolicy":
+        """The policy of a loop run (a LoopConfig): its external flip in the middle of the run's
+        iterations (of at most the paper's 20)."""
+        return cls(flip_at_iteration=max(1, min(cfg.iterations, 20) // 2))
 
     def flip_due(self, iteration: int) -> bool:
         """Whether the loop flips the object (externally, true pose) before ``iteration``'s view."""

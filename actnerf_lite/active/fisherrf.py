@@ -37,7 +37,7 @@ import torch.nn.functional as F
 from actnerf_lite.active.acquisition import candidate_poses, offered_flip, ranked_action, scoring_intrinsics
 from actnerf_lite.active.planning import RobotState
 from actnerf_lite.cameras import Intrinsics, rays_from_poses
-from actnerf_lite.configs import AcquisitionConfig
+from actnerf_lite.configs import AcquisitionConfig, PlannerConfig
 from actnerf_lite.nerf.dataset import ViewDataset
 from actnerf_lite.nerf.fields import VoxelEnsembleField, trilinear
 from actnerf_lite.nerf.rendering import ray_box_intersect, sample_bins
@@ -187,7 +187,13 @@ class FisherRFPolicy:
     member: int = 0
     reg_lambda: float = REG_LAMBDA
     flip_axis: str = "x"  # only for states that say flip_possible without a flip_pose
+    flip_cost: float = PlannerConfig.flip_cost  # alpha_3, for a flip's Gamma
     name: str = "fisherrf"
+
+    @classmethod
+    def for_loop(cls, cfg) -> "FisherRFPolicy":
+        """The policy of a loop run (a LoopConfig): a flip charged the run's alpha_3."""
+        return cls(flip_cost=cfg.planner.flip_cost)
 
     def choose(self, ensemble, dataset: ViewDataset, robot_state: RobotState, intr: Intrinsics,
                rng: np.random.Generator):
@@ -203,4 +209,5 @@ class FisherRFPolicy:
         H_train = fisher_diagonal(field, self.member, dataset.poses, score_intr, cfg.n_samples)
         gain = information_gain(field, self.member, T_obj, score_intr, H_train, self.reg_lambda, cfg.n_samples)
         return ranked_action(robot_state, T_world, T_obj, gain, counts, t0, cfg.n_alternatives, T_after,
+                             flip_cost=self.flip_cost,
                              note=f"U: FisherRF's expected information gain (member {self.member})")

@@ -22,14 +22,14 @@ model's uncertainty).
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass, field, fields
+from dataclasses import dataclass, field, fields, replace
 from typing import Protocol
 
 import numpy as np
 
 from actnerf_lite.active import planning as pl
 from actnerf_lite.cameras import Intrinsics
-from actnerf_lite.configs import PlannerConfig
+from actnerf_lite.configs import LoopConfig, PlannerConfig
 from actnerf_lite.geometry import angle_between_deg, invert
 
 
@@ -50,6 +50,11 @@ class OursPolicy:
     config: PlannerConfig = field(default_factory=PlannerConfig)
     name: str = "ours"
 
+    @classmethod
+    def for_loop(cls, cfg: LoopConfig) -> "OursPolicy":
+        """The policy of a loop run: its planner, flipping when the run allows flips."""
+        return cls(config=replace(cfg.planner, allow_flip=cfg.flip))
+
     def choose(self, ensemble, dataset, robot_state: pl.RobotState, intr: Intrinsics,
                rng: np.random.Generator) -> pl.Action:
         return pl.next_action(ensemble, robot_state, intr, self.config, seed=int(rng.integers(2**31)),
@@ -63,6 +68,11 @@ class _Baseline:
     n_samples: int = 500
     flip_cost: float = pl.FLIP_COST  # alpha_3, for the action's Gamma
     shell: tuple[float, float] = PlannerConfig.shell
+
+    @classmethod
+    def for_loop(cls, cfg: LoopConfig):
+        """The policy of a loop run: a flip charged the run's alpha_3."""
+        return cls(flip_cost=cfg.planner.flip_cost)
 
     def _object_pose(self, state: pl.RobotState) -> tuple[np.ndarray, bool]:
         """The object pose the new view will be seen through, and whether the action flips."""

@@ -62,20 +62,20 @@ def save_curves(records: Sequence[dict], path: str | Path, title: str = "", budg
     return path
 
 
-def save_replay(loop, path: str | Path, mesh=None, fps: float = 10.0) -> Path:
-    """Write ``replay.html`` for a finished (or running) :class:`~actnerf_lite.active.loop.ActiveLearningLoop`:
-    its recorded frames (one per ``loop.REPLAY_DT`` simulated seconds) played at ``fps``."""
+def save_replay(wc, frames: list[np.ndarray], folder, path: str | Path, mesh=None, fps: float = 10.0) -> Path:
+    """Write ``replay.html`` for a run in the workcell ``wc``: its recorded ``frames`` (joint
+    positions, one per :data:`actnerf_lite.active.recorder.REPLAY_DT` simulated seconds and at the
+    end of every robot action) played at ``fps``, with the training cameras of the run folder
+    ``folder`` (a :class:`~actnerf_lite.runfolder.RunFolder`) and the learned ``mesh``."""
     import meshcat.animation
     import mujoco
 
     from actnerf_lite.viz import SceneViewer
 
-    wc = loop.wc
     data = mujoco.MjData(wc.model)
-    frames = loop.replay_frames
     data.qpos[:] = frames[0] if frames else wc.data.qpos
     mujoco.mj_kinematics(wc.model, data)
-    cams, iters = _training_cameras(loop)
+    cams, iters = _training_cameras(folder)
     with contextlib.redirect_stdout(io.StringIO()):  # meshcat announces its (temporary) server's URL
         viewer = SceneViewer(wc.model, data, camera=np.array([0.95, -1.1, 1.2]))
     with viewer:
@@ -95,9 +95,9 @@ def save_replay(loop, path: str | Path, mesh=None, fps: float = 10.0) -> Path:
         return viewer.static_html(path)
 
 
-def _training_cameras(loop) -> tuple[np.ndarray, np.ndarray]:
+def _training_cameras(folder) -> tuple[np.ndarray, np.ndarray]:
     """World poses of the training cameras when they were taken, and their iteration."""
-    file = loop.folder.captures_dir / "captures.jsonl"
+    file = folder.captures_dir / "captures.jsonl"
     if not file.exists():
         return np.zeros((0, 4, 4)), np.zeros(0)
     rows = [json.loads(line) for line in file.read_text().splitlines() if line.strip()]
@@ -257,23 +257,11 @@ def embed_page(path: str | Path, height: int = 520):
 
 
 def load_model(path: str | Path):
-    """A learner saved in a run folder (``model.pt``, ``before_flip.pt``): an ensemble, or an
-    :class:`~actnerf_lite.active.activenerf.ActiveNeRF` for ActiveNeRF runs (the state says which)."""
-    import torch
+    """A learner saved in a run folder (``model.pt``, ``before_flip.pt``), of the kind its state
+    names (:func:`actnerf_lite.active.learners.load_learner`)."""
+    from actnerf_lite.active.learners import load_learner
 
-    from actnerf_lite.nerf.ensemble import NerfEnsemble
-
-    try:
-        state = torch.load(path, map_location="cpu", weights_only=True)
-    except Exception:  # noqa: BLE001  (missing, refused or foreign: the ensemble's loader says which)
-        state = None
-    if isinstance(state, dict) and state.get("kind") == "activenerf":
-        from actnerf_lite.active.activenerf import ActiveNeRF
-
-        return ActiveNeRF.from_state_dict(state)
-    if isinstance(state, dict):
-        return NerfEnsemble.from_state_dict(state)  # checks the format tag, with a clear error
-    return NerfEnsemble.load(path)  # not read: the loader says why (missing, refused, foreign)
+    return load_learner(path)
 
 
 def below_views(folder: str | Path, n: int = 4, path: str | Path | None = None):
@@ -282,14 +270,13 @@ def below_views(folder: str | Path, n: int = 4, path: str | Path | None = None):
     import matplotlib.pyplot as plt
 
     from actnerf_lite.cameras import Intrinsics
-    from actnerf_lite.constants import CAMERA_FOVY_DEG
     from actnerf_lite.objects import load_object
     from actnerf_lite.objects.views import GroundTruthRenderer, exposed_mask, validation_poses
 
     folder = Path(folder)
     cfg, _, _ = load_run(folder)
     obj = load_object(cfg["object"], cfg.get("object_size"), cfg.get("up_axis", "z"))
-    intr = Intrinsics(cfg["image_size"], cfg["image_size"], CAMERA_FOVY_DEG)
+    intr = Intrinsics(cfg["image_size"], cfg["image_size"], 45.0)
     poses = validation_poses(obj, cfg["n_validation"])
     below = poses[~exposed_mask(poses)]
     below = below[np.argsort(below[:, 2, 3])[:n]]  # the lowest cameras

@@ -95,11 +95,11 @@ class Attempt:
 
 
 def graspable_faces(obj) -> tuple[str, ...]:
-    """The resting faces of ``obj`` (keys of ``robot.placement.RESTING_FACES``) on which a lateral
+    """The resting faces of ``obj`` (keys of ``sim.workcell.RESTING_FACES``) on which a lateral
     grasp can span it: its narrower horizontal extent there is at most the gripper's opening less
     :data:`SPAN_SPARE_M` (the Cheez-It box lying flat is 16 x 21 cm across: not graspable)."""
     from actnerf_lite.constants import MAX_OPENING_M
-    from actnerf_lite.robot.placement import RESTING_FACES
+    from actnerf_lite.robot.workcell import RESTING_FACES
 
     ext = np.asarray(obj.extents, float)
     out = []
@@ -114,7 +114,7 @@ def placements(obj, config: GSRConfig, seed: int) -> list[Placement]:
     """``config.n_placements`` seeded placements, cycling through the faces (``config.faces``, or
     :func:`graspable_faces`): a yaw uniform in [0, 360), an offset uniform in a disc of radius
     ``offset_m``, a prior yaw off by up to ``yaw_prior_deg``."""
-    from actnerf_lite.robot.placement import RESTING_FACES
+    from actnerf_lite.robot.workcell import RESTING_FACES
 
     faces = tuple(config.faces) if config.faces else graspable_faces(obj)
     bad = [f for f in faces if f not in RESTING_FACES]
@@ -131,8 +131,8 @@ def placements(obj, config: GSRConfig, seed: int) -> list[Placement]:
 
 
 def load_run(folder: str | Path):
-    """``(learner, object name, policy label)`` of a finished run folder: ``model.pt`` (an
-    ``ActiveNeRF`` when the run's policy is "activenerf", else a ``NerfEnsemble``) and its
+    """``(learner, object name, policy label)`` of a finished run folder: ``model.pt`` (the
+    learner its state names, :func:`actnerf_lite.active.learners.load_learner`) and its
     ``config.json``. The label is :func:`run_label`'s, so each variant is its own row."""
     folder = Path(folder)
     cfg_path, model_path = folder / "config.json", folder / "model.pt"
@@ -140,18 +140,12 @@ def load_run(folder: str | Path):
         if not p.is_file():
             raise FileNotFoundError(f"{p} is missing: give finished run folders (python -m actnerf_lite run ...)")
     loop = json.loads(cfg_path.read_text()).get("loop", {})
-    name, policy = loop.get("object"), loop.get("policy", "ours")
+    name = loop.get("object")
     if name not in OBJECT_NAMES:
         raise ValueError(f"{cfg_path}: unknown object {name!r}")
-    if policy == "activenerf":
-        from actnerf_lite.active.activenerf import ActiveNeRF
+    from actnerf_lite.active.learners import load_learner
 
-        model = ActiveNeRF.load(model_path)
-    else:
-        from actnerf_lite.nerf.ensemble import NerfEnsemble
-
-        model = NerfEnsemble.load(model_path)
-    return model, name, run_label(folder)
+    return load_learner(model_path), name, run_label(folder)
 
 
 def run_label(folder: str | Path) -> str:
@@ -210,7 +204,7 @@ def estimate_pose(model, captures: list, intr, face: str, prior_yaw_deg: float, 
     across +-``yaw_prior_deg`` about the prior's, screened by the recovery loss (see the module
     docstring)."""
     from actnerf_lite.perception.pose_recovery import PoseLoss, prepare_captures, reacquire
-    from actnerf_lite.robot.placement import face_rotation
+    from actnerf_lite.robot.workcell import face_rotation
 
     rc = config.recovery
     caps = [c[:3] for c in captures]
@@ -243,7 +237,7 @@ def attempt(wc, model, placement: Placement, config: GSRConfig) -> Attempt:
     from actnerf_lite.perception.grasping import best_grasp
     from actnerf_lite.robot.flip import workcell_check
     from actnerf_lite.robot.truth import Truth
-    from actnerf_lite.robot.placement import resting_pose
+    from actnerf_lite.robot.workcell import resting_pose
 
     t0 = time.perf_counter()
     wc.reset()

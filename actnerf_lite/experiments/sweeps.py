@@ -40,7 +40,7 @@ def run_dirs(configs: Sequence[LoopConfig], root: str | Path) -> list[Path]:
 
 def _run_one(config: dict, out: str) -> dict:
     """Run (or finish, or read) one run: what a Ray worker executes."""
-    return ensure_run(LoopConfig(**config), out)
+    return ensure_run(LoopConfig.from_dict(config), out)
 
 
 def run_many(configs: Sequence[LoopConfig], root: str | Path, use_ray: bool = False, address: str | None = None,

@@ -45,7 +45,10 @@ def section_configs(section: str, objects: Sequence[str], rows: Sequence[str], s
         for row in rows:
             for seed in seeds:
                 cfg = replace(base, object=obj, flip=flip, seed=seed)
-                cfg = replace(cfg, policy=row) if by == "policy" else replace(cfg, policy="ours", measure=row)
+                if by == "policy":
+                    cfg = replace(cfg, policy=row)
+                else:
+                    cfg = replace(cfg, policy="ours", planner=replace(cfg.planner, measure=row))
                 if budget is not None:
                     cfg = replace(cfg, budget=budget, iterations=max(base.iterations, BUDGET_MAX_ITERATIONS))
                 out.append(cfg)
@@ -221,7 +224,7 @@ def reproduce(name: str, sections: Sequence[str], objects: Sequence[str] | None 
         run_many([c for cfgs in per_section.values() for c in cfgs], root, use_ray=cfg.use_ray, address=cfg.address)
     paper = PAPER_TABLE1 if by == "policy" else PAPER_TABLE2
     key = (lambda r: r) if by == "policy" else (lambda r: _PAPER_MEASURE[r])
-    row_of = (lambda c: c.policy) if by == "policy" else (lambda c: c.measure)
+    row_of = (lambda c: c.policy) if by == "policy" else (lambda c: c.planner.measure)
     ours = "ours" if by == "policy" else "rgb"
     summaries, blocks = {}, []
     for s, cfgs in per_section.items():
@@ -270,7 +273,7 @@ def flip_gain_rows(per_section: dict[str, list[LoopConfig]], root: Path, objects
         for section in ("iterations_flip", "iterations_noflip"):
             vals[section] = {}
             for cfg in per_section[section]:
-                if cfg.object == obj and cfg.policy == "ours" and cfg.measure == "rgb":
+                if cfg.object == obj and cfg.policy == "ours" and cfg.planner.measure == "rgb":
                     m = _metrics(cfg, root)
                     if m is not None:
                         vals[section][cfg.seed] = m["psnr_unexposed"]
