@@ -96,7 +96,7 @@ def check_min_jerk(answer: Callable) -> None:
     if not close(got[[0, -1]], expected[[0, -1]], rtol=1e-6, atol=1e-9):
         raise CheckFailed(f"{name}: phases outside [0, 1] must be clipped: before the start the arm rests at q0, "
                           "after the end at q1")
-    passed(name, "matches sim.arms.min_jerk on a 7-joint move at 23 phases, outside [0, 1] included")
+    passed(name, "matches robot.arms.min_jerk on a 7-joint move at 23 phases, outside [0, 1] included")
 
 
 #: This notebook's exercises, in the order of the notebook (indexed in :data:`actnerf_lite.teach.exercises.EXERCISES`).
