@@ -200,7 +200,7 @@ def test_training_views_promise_less_variance_reduction_than_unexplored_ones(top
 def test_policy_picks_the_best_reachable_in_frame_candidate(top_views, fitted):
     _, intr, ds = top_views
     score_intr = Intrinsics(10, 10, 45.0)
-    cfg = AcquisitionConfig(n_candidates=48, image_size=10, n_samples=16, n_alternatives=4)
+    cfg = AcquisitionConfig(n_candidates=48, score_image_size=10, score_samples=16, n_alternatives=4)
     points = pl.object_points(fitted)
     for seed in range(3):
         a = ActiveNeRFPolicy(config=cfg).choose(fitted, ds, fake_state(), intr, np.random.default_rng(seed))

@@ -117,7 +117,7 @@ def top_run():
                       n_validation=1, progress=False)
 
 
-CFG = AcquisitionConfig(n_candidates=40, image_size=10, n_samples=16, n_alternatives=3)
+CFG = AcquisitionConfig(n_candidates=40, score_image_size=10, score_samples=16, n_alternatives=3)
 
 
 def test_policy_looks_at_the_unseen_underside_and_respects_reachability(top_run):

@@ -21,8 +21,7 @@ import os
 import time
 from pathlib import Path
 
-from actnerf_lite.config import fast_or
-from actnerf_lite.configs import FitConfig
+from actnerf_lite.configs import FitConfig, FitObjectConfig, PlannerConfig
 
 HELP = "Benchmark the NeRF ensemble: steps and time to a PSNR target, render time, candidate scoring time."
 
@@ -89,13 +88,13 @@ def run(args: argparse.Namespace) -> dict:
     import numpy as np
     import torch
 
-    from actnerf_lite.active.planning import PlannerConfig
     from actnerf_lite.cameras import Intrinsics
     from actnerf_lite.geometry import look_at, sample_shell
     from actnerf_lite.nerf.uncertainty import pose_uncertainty
 
     load_before = os.getloadavg()[0]
-    image_size, views = fast_or(64, 32), fast_or(30, 12)
+    defaults = FitObjectConfig()
+    image_size, views = defaults.image_size, defaults.n_views
     tr = _train_to_target(args, image_size, views)
     ens, run_ = tr["run"].ensemble, tr["run"]
     M = ens.members

@@ -9,10 +9,13 @@ from pathlib import Path
 
 import numpy as np
 
-from actnerf_lite.configs import FitConfig
+from actnerf_lite.cli_flags import add_config_flags, config_from_args
+from actnerf_lite.configs import FitConfig, FitObjectConfig
 
 HELP = "Fit a NeRF ensemble on upper-hemisphere views of an object; report PSNR, F-score and uncertainty."
 
+#: Older spellings of the generated flags (``--views`` for ``n_views``).
+FLAGS: dict[str, dict] = {"n_views": {"option_strings": ["--views", "--n-views"], "help": "training views"}}
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
@@ -22,13 +25,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                         "a mesh file's own units are read as metres)")
     p.add_argument("--up-axis", default="z", choices=["z", "y"],
                    help="the mesh file's up direction; y (the usual export) is turned z-up (default z)")
-    p.add_argument("--views", type=int, default=None, help="training views (default 30, fast 12)")
-    p.add_argument("--view-set", default="hemisphere", choices=["top", "hemisphere", "sphere"],
-                   help="where the training cameras are")
-    p.add_argument("--image-size", type=int, default=None, help="pixels per side of the images (default 64, fast 32)")
-    p.add_argument("--members", type=int, default=5, help="ensemble size M")
-    p.add_argument("--steps", type=int, default=None,
-                   help=f"training steps (default {FitConfig().steps}, FitConfig.steps)")
+    add_config_flags(p, FitObjectConfig, flags=FLAGS, title="views (FitObjectConfig)")
+    add_config_flags(p, FitConfig, title="training (FitConfig)")
     p.add_argument("--seconds", type=float, default=None,
                    help="also stop training after this many wall-clock seconds (benchmarks; not reproducible)")
     p.add_argument("--seed", type=int, default=0)
@@ -42,19 +40,19 @@ def run(args: argparse.Namespace) -> dict:
     from actnerf_lite.nerf.training import FAR_DEG, NEAR_DEG, fit_object, nearest_view_angle_deg
     from actnerf_lite.objects import check_mesh_units
 
-    if args.members < 1:
+    views, config = config_from_args(args, FitObjectConfig), config_from_args(args, FitConfig)
+    if views.members < 1:
         raise ValueError("--members must be at least 1")
-    if args.steps is not None and args.steps < 1:
+    if config.steps < 1:
         raise ValueError("--steps must be at least 1")
     if args.seconds is not None and not args.seconds > 0:
         raise ValueError("--seconds must be positive")
-    steps = args.steps if args.steps is not None else FitConfig().steps
     if args.size is None:
         check_mesh_units(args.object, args.up_axis)
     t0 = time.perf_counter()
-    fit = fit_object(args.object, view_set=args.view_set, n_views=args.views, image_size=args.image_size,
-                     members=args.members, steps=steps, seconds=args.seconds, seed=args.seed, size=args.size,
-                     up_axis=args.up_axis, progress=not args.json)
+    fit = fit_object(args.object, view_set=views.view_set, n_views=views.n_views, image_size=views.image_size,
+                     members=views.members, steps=config.steps, seconds=args.seconds, seed=args.seed, size=args.size,
+                     n_validation=views.n_validation, config=config, up_axis=args.up_axis, progress=not args.json)
     t_fit = fit.report.seconds
     t1 = time.perf_counter()
     quality = evaluate_psnr(fit.ensemble, fit.validation)
@@ -68,7 +66,7 @@ def run(args: argparse.Namespace) -> dict:
         "object": fit.obj.name,
         "views": len(fit.dataset),
         "image_size": fit.intr.width,
-        "members": args.members,
+        "members": views.members,
         "steps": fit.report.steps,
         **quality,
         "fscore": f["fscore"],

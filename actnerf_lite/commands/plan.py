@@ -12,35 +12,27 @@ import time
 
 import numpy as np
 
-from actnerf_lite.configs import MEASURES, REFINEMENTS, FitConfig, PlannerConfig, default_text
+from actnerf_lite.cli_flags import add_config_flags, config_from_args
+from actnerf_lite.configs import FitConfig, FitObjectConfig, PlannerConfig, default_text
 
 HELP = "fit an ensemble on training views and choose the next-best action (move or flip) once"
+
+#: Older spellings of the generated flags.
+FLAGS: dict[str, dict] = {
+    "allow_flip": {"option_strings": ["--flip", "--allow-flip"],
+                   "help": "search the Flip branch when a grasp passes the threshold"},
+    "n_candidates": {"option_strings": ["--candidates", "--n-candidates"], "help": "candidate poses per branch"},
+}
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--object", default="cheezit", help="basket, cheezit, mug, rubiks or spam")
     p.add_argument("--view-set", default="top", choices=["top", "hemisphere", "sphere"],
                    help="where the training cameras are (default: top, the bottom never seen)")
-    p.add_argument("--views", type=int, default=None, help="number of training views (default 30, fast 12)")
-    p.add_argument("--steps", type=int, default=None, help=f"training steps ({default_text(FitConfig, 'steps')})")
-    p.add_argument("--flip", action=argparse.BooleanOptionalAction, default=PlannerConfig.allow_flip,
-                   help="search the Flip branch when a grasp passes the threshold "
-                        f"(default {'--flip' if PlannerConfig.allow_flip else '--no-flip'})")
-    p.add_argument("--lam", type=float, default=PlannerConfig.lam,
-                   help=f"lambda of L = lambda Gamma - U ({default_text(PlannerConfig, 'lam')})")
-    p.add_argument("--flip-cost", type=float, default=PlannerConfig.flip_cost,
-                   help=f"alpha_3, the cost of a flip ({default_text(PlannerConfig, 'flip_cost')})")
-    p.add_argument("--measure", default=PlannerConfig.measure,
-                   choices=MEASURES,
-                   help=f"uncertainty measure ({default_text(PlannerConfig, 'measure')})")
-    p.add_argument("--candidates", type=int, default=None,
-                   help=f"candidate poses per branch ({default_text(PlannerConfig, 'n_candidates')})")
-    p.add_argument("--k", type=int, default=None,
-                   help=f"diverse candidates refined ({default_text(PlannerConfig, 'k')})")
-    p.add_argument("--score-image-size", type=int, default=None,
-                   help=f"pixels per side of the candidate renders ({default_text(PlannerConfig, 'score_image_size')})")
-    p.add_argument("--refine", default=PlannerConfig.refine, choices=REFINEMENTS,
-                   help=f"local refinement ({default_text(PlannerConfig, 'refine')})")
+    p.add_argument("--views", type=int, default=None,
+                   help=f"number of training views ({default_text(FitObjectConfig, 'n_views')})")
+    add_config_flags(p, PlannerConfig, flags=FLAGS, title="the decision (PlannerConfig)")
+    add_config_flags(p, FitConfig, title="the fit (FitConfig)")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--threads", type=int, default=None,
                    help="torch threads (default: torch's own choice; the kit waits passively, "
@@ -49,10 +41,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
 
 def planner_config(args: argparse.Namespace) -> PlannerConfig:
-    """The :class:`PlannerConfig` of the command line (unset sizes keep their defaults)."""
-    given = {"n_candidates": args.candidates, "k": args.k, "score_image_size": args.score_image_size}
-    return PlannerConfig(lam=args.lam, flip_cost=args.flip_cost, allow_flip=args.flip, measure=args.measure,
-                         refine=args.refine, **{k: v for k, v in given.items() if v is not None})
+    """The :class:`PlannerConfig` of the command line (unset settings keep their defaults)."""
+    return config_from_args(args, PlannerConfig)
 
 
 def run(args: argparse.Namespace) -> dict:
@@ -76,7 +66,7 @@ def run(args: argparse.Namespace) -> dict:
         torch.set_num_threads(args.threads)
     cfg = pl.check_config(planner_config(args))
     t0 = time.perf_counter()
-    fit = fit_object(args.object, view_set=args.view_set, n_views=args.views, steps=args.steps,
+    fit = fit_object(args.object, view_set=args.view_set, n_views=args.views, config=config_from_args(args, FitConfig),
                      seed=args.seed, n_validation=4, progress=not args.json)
     fit.renderer.close()
     fit_s = time.perf_counter() - t0

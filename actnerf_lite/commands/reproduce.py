@@ -10,6 +10,7 @@ import argparse
 import os
 from dataclasses import fields
 
+from actnerf_lite.cli_flags import add_config_flags, config_from_args, given_flags
 from actnerf_lite.configs import MEASURES, POLICY_NAMES, GSRConfig, SweepConfig, Table3Config, default_text
 
 #: The tables ``reproduce`` knows: name -> one-line help (the functions live in
@@ -23,6 +24,13 @@ TABLE_HELP: dict[str, str] = {
 }
 
 HELP = "reproduce a table of the paper (" + ", ".join(TABLE_HELP) + "), writing Markdown and CSV"
+
+#: Each table config's generated flags (``--table3.recovery.loss``, ``--gsr.n-hypotheses``): its prefix and
+#: the fields the shared flags above them set (``--seeds``, ``--cases``, ``--ray``, ...).
+PREFIXED: dict[type, tuple[str, tuple[str, ...]]] = {
+    Table3Config: ("table3.", ("n_cases", "objects", "seed", "use_ray", "address", "run_missing")),
+    GSRConfig: ("gsr.", ("n_placements", "seed", "runs_root", "run_missing")),
+}
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -61,6 +69,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         "folders are (default OUT/runs)")
     g.add_argument("--placements", type=int, default=None,
                    help=f"placements per run folder ({default_text(GSRConfig, 'n_placements')})")
+    for cls, (prefix, shared) in PREFIXED.items():
+        add_config_flags(parser, cls, prefix=prefix, skip=shared,
+                         title=f"{prefix[:-1]}: every other {cls.__name__} setting")
 
 
 def _config(args: argparse.Namespace, config_cls: type):
@@ -82,9 +93,13 @@ def _config(args: argparse.Namespace, config_cls: type):
     wrong_rows = args.measures if args.table != "table2" else args.policies
     if wrong_rows:
         unused.append("--measures" if args.table != "table2" else "--policies")
+    for cls, (prefix, _) in PREFIXED.items():
+        if cls is not config_cls:
+            unused += [f"--{prefix}{k.replace('_', '-')}" for k in given_flags(args, cls, prefix)]
     if unused:
         raise ValueError(f"{args.table} does not take {', '.join(unused)}")
-    return config_cls(**{k: v for k, v in given.items() if v is not None and k in names})
+    base = config_cls(**{k: v for k, v in given.items() if v is not None and k in names})
+    return config_from_args(args, config_cls, PREFIXED[config_cls][0], base) if config_cls in PREFIXED else base
 
 
 def run(args: argparse.Namespace) -> dict:

@@ -42,8 +42,8 @@ from scipy.spatial.transform import Rotation
 
 from actnerf_lite import geometry as geo
 from actnerf_lite.cameras import Intrinsics
-from actnerf_lite.config import fast_or, torch_threads
-from actnerf_lite.configs import GSRConfig, SweepConfig, Table3Config
+from actnerf_lite.config import torch_threads
+from actnerf_lite.configs import FitObjectConfig, GSRConfig, SweepConfig, Table3Config
 from actnerf_lite.constants import CAMERA_FOVY_DEG, TABLE_TOP_Z
 from actnerf_lite.experiments import tables
 from actnerf_lite.experiments.gsr import gsr_table
@@ -193,7 +193,7 @@ def table3(objects: tuple[str, ...] | None = None, config: Table3Config | None =
     tabulates what is there, and ``use_ray`` sends the fits and cases to Ray (one per worker).
     """
     cfg = config if config is not None else Table3Config()
-    objects = tuple(objects) if objects else fast_or(OBJECT_NAMES, ("cheezit",))
+    objects = tuple(objects) if objects else (cfg.objects or OBJECT_NAMES)
     for name in objects:
         if name not in OBJECT_NAMES:
             raise ValueError(f"unknown object {name!r}: choose from {', '.join(OBJECT_NAMES)}")
@@ -216,7 +216,7 @@ def _table3_folder(out_dir: str | Path, name: str, cfg: Table3Config) -> Path:
     """The object's folder, made with the configuration of its model and cases; an existing folder
     made with another one is refused (its cases would not be this table's)."""
     folder = Path(out_dir) / TABLE3_RUNS / f"{name}_s{cfg.seed}"
-    made = {**stored_config(cfg, ("n_cases", "use_ray", "address", "run_missing")), "object": name}
+    made = {**stored_config(cfg, ("n_cases", "objects", "use_ray", "address", "run_missing")), "object": name}
     path = folder / "config.json"
     if path.exists():
         diff = differing_keys(json.loads(path.read_text()), made)
@@ -280,9 +280,10 @@ def _fit_table3_model(name: str, cfg: Table3Config, folder: str) -> None:
     k = OBJECT_NAMES.index(name)  # seeds follow the object, so one object alone gives its full-table rows
     t0 = time.perf_counter()
     with torch_threads(1):
-        run = fit_object(name, view_set="sphere", n_views=fast_or(24, 16), image_size=fast_or(64, 32),
-                         members=fast_or(5, 3), steps=cfg.fit_steps, seed=cfg.seed + k, n_validation=1,
-                         progress=False)
+        views = FitObjectConfig.table3()
+        run = fit_object(name, view_set=views.view_set, n_views=views.n_views, image_size=views.image_size,
+                         members=views.members, steps=cfg.fit_steps, seed=cfg.seed + k,
+                         n_validation=views.n_validation, progress=False)
     run.renderer.close()
     tmp = Path(folder) / (MODEL_FILE + ".tmp")
     run.ensemble.save(tmp)

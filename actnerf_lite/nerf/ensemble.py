@@ -26,7 +26,6 @@ import torch
 
 from actnerf_lite.cameras import Intrinsics, project_points, rays_from_poses
 from actnerf_lite.config import device as default_device
-from actnerf_lite.config import fast_or
 from actnerf_lite.configs import FitConfig
 from actnerf_lite.nerf.dataset import ViewDataset
 from actnerf_lite.nerf.fields import VoxelEnsembleField
@@ -107,7 +106,7 @@ class NerfEnsemble:
     Args:
         half_size: half the side of the modelled cube in the object frame (metres).
         members: ensemble size M (paper: 5).
-        resolution: voxels per side (default 64, fast 32).
+        resolution: voxels per side (None: ``config.resolution``).
         seed: seed of the members' initialisation and of the ray sampling.
         config: optimisation settings (:class:`actnerf_lite.configs.FitConfig`).
     """
@@ -116,8 +115,9 @@ class NerfEnsemble:
                  seed: int = 0, config: FitConfig | None = None,
                  device: torch.device | str | None = None) -> None:
         self.device = torch.device(device) if device is not None else default_device()
-        self.resolution = resolution if resolution is not None else fast_or(64, 32)
-        self.config = config if config is not None else FitConfig()
+        config = config if config is not None else FitConfig()
+        self.config = config if resolution is None else dataclasses.replace(config, resolution=resolution)
+        self.resolution = self.config.resolution
         self.seed = seed
         self.field = VoxelEnsembleField(members, self.resolution, half_size, seed).to(self.device)
         self.generator = torch.Generator(device=self.device).manual_seed(seed)
@@ -308,7 +308,7 @@ class NerfEnsemble:
         for key in ("members", "resolution", "half_size"):
             if state[key] != getattr(self, key):
                 raise ValueError(f"the saved ensemble has {key}={state[key]}, this one {getattr(self, key)}")
-        self.config = FitConfig(**state["config"])
+        self.config = FitConfig(**{**state["config"], "resolution": self.resolution})  # saved before it had one
         self.seed = int(state["seed"])
         with torch.no_grad():
             self.field.table.copy_(state["table"])
@@ -331,7 +331,7 @@ class NerfEnsemble:
         """A new ensemble holding a state from :meth:`state_dict`."""
         _check_state(state)
         ens = cls(state["half_size"], state["members"], state["resolution"], state["seed"],
-                  FitConfig(**state["config"]), device)
+                  FitConfig(**{**state["config"], "resolution": state["resolution"]}), device)
         ens.load_state_dict(state)
         return ens
 

@@ -15,7 +15,7 @@ import trimesh
 from scipy.spatial import cKDTree
 from skimage.measure import marching_cubes
 
-from actnerf_lite.config import fast_or
+from actnerf_lite.configs import EvalConfig
 from actnerf_lite.nerf.ensemble import NerfEnsemble
 from actnerf_lite.objects.views import GroundTruthViews, exposed_mask
 
@@ -59,7 +59,7 @@ def density_mesh(ensemble: NerfEnsemble, member: int = 0, min_alpha: float = 0.5
 def fscore(pred: trimesh.Trimesh, truth: trimesh.Trimesh, tau: float = FSCORE_TAU,
            n_points: int | None = None, seed: int = 0) -> dict[str, float]:
     """Precision, recall and F-score of a reconstructed mesh against the true one (same frame)."""
-    n = n_points or fast_or(100_000, 20_000)
+    n = n_points or EvalConfig().fscore_points
     if len(pred.faces) == 0:
         return {"precision": 0.0, "recall": 0.0, "fscore": 0.0}
     p = np.asarray(trimesh.sample.sample_surface(pred, n, seed=seed)[0])

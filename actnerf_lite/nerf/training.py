@@ -13,7 +13,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from actnerf_lite.cameras import Intrinsics
-from actnerf_lite.config import fast_or
+from actnerf_lite.configs import FitObjectConfig
 from actnerf_lite.constants import CAMERA_FOVY_DEG
 from actnerf_lite.nerf.dataset import ViewDataset
 from actnerf_lite.nerf.ensemble import FitConfig, FitReport, NerfEnsemble
@@ -40,17 +40,18 @@ class FitRun:
 
 
 def default_intrinsics(image_size: int | None = None) -> Intrinsics:
-    """The kit's camera: square images (64 px, 32 in fast mode), 45 degree vertical field of view."""
-    image_size = image_size if image_size is not None else fast_or(64, 32)
+    """The kit's camera: square images (default :attr:`FitObjectConfig.image_size` px), 45 degree
+    vertical field of view."""
+    image_size = image_size if image_size is not None else FitObjectConfig().image_size
     return Intrinsics(image_size, image_size, CAMERA_FOVY_DEG)
 
 
 def fit_object(
     obj: str | ObjectModel = "cheezit",
-    view_set: str = "hemisphere",
+    view_set: str | None = None,
     n_views: int | None = None,
     image_size: int | None = None,
-    members: int = 5,
+    members: int | None = None,
     steps: int | None = None,
     seconds: float | None = None,
     seed: int = 0,
@@ -64,22 +65,26 @@ def fit_object(
     """Render training views of ``obj`` (``view_set``: "top", "hemisphere" or "sphere"), fit an
     ensemble on them, and render the validation set.
 
-    Defaults (real / fast mode): 30 / 12 views at 64 / 32 px, ``config.steps`` training steps
-    (``FitConfig``: 400 / 60; ``seconds`` stops earlier on the clock, for benchmarks), 64 / 32
-    validation views. A name or path is loaded with ``size`` and ``up_axis`` (:func:`load_object`).
+    Defaults (None): the views and ensemble of :class:`FitObjectConfig` (``view_set``, ``n_views``
+    at ``image_size``, ``n_validation`` validation views, ``members``) and ``config.steps`` training
+    steps (:class:`FitConfig`; ``seconds`` stops earlier on the clock, for benchmarks). A name or
+    path is loaded with ``size`` and ``up_axis`` (:func:`load_object`).
     """
     if isinstance(obj, str):
         obj = load_object(obj, size, up_axis)
     config = config if config is not None else FitConfig()
     intr = default_intrinsics(image_size)
-    n_views = n_views if n_views is not None else fast_or(30, 12)
+    d = FitObjectConfig()
+    view_set = view_set if view_set is not None else d.view_set
+    members = members if members is not None else d.members
+    n_views = n_views if n_views is not None else d.n_views
     if n_views < 1:
         raise ValueError(f"need at least one training view, got {n_views}")
     if steps is None and seconds is None:
         steps = config.steps
     renderer = GroundTruthRenderer(obj, intr)
     train = renderer.render(training_poses(obj, view_set, n_views, seed))
-    validation = renderer.render(validation_poses(obj, n_validation if n_validation is not None else fast_or(64, 32)))
+    validation = renderer.render(validation_poses(obj, n_validation if n_validation is not None else d.n_validation))
     dataset = ViewDataset()
     dataset.extend(train.rgb, train.mask, train.poses, intr)
     ensemble = NerfEnsemble(obj.box_half_size, members, resolution, seed, config)

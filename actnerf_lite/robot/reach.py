@@ -14,7 +14,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from actnerf_lite import geometry as geo
-from actnerf_lite.config import fast_or
+from actnerf_lite.configs import WorkcellConfig
 from actnerf_lite.robot.arms import arm_list
 from actnerf_lite.robot.ik import IKResult
 from actnerf_lite.robot.scene import ARM_NAMES, Layout, cache_dir, object_rest_position
@@ -134,7 +134,7 @@ class ReachMap:
         ``benchmarks/bench_workcell.py`` times it)."""
         if self._maps is None:
             center = object_rest_position(self.obj, self.layout)
-            dr, de, da = fast_or((0.05, 10.0, 15.0), (0.1, 20.0, 30.0))  # fast mode: coarser, more IK
+            dr, de, da = WorkcellConfig().reach_steps
             grid = ReachGrid(center, np.round(np.arange(0.20, 0.701, dr), 3),
                              np.arange(-10.0, 90.1, de), np.arange(0.0, 360.0, da))
             key = hashlib.sha1(json.dumps([self.layout.key(), REACH_MAP_VERSION, center.round(4).tolist(),

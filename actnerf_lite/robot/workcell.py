@@ -31,7 +31,7 @@ import numpy as np
 
 from actnerf_lite import geometry as geo
 from actnerf_lite.cameras import Intrinsics
-from actnerf_lite.config import fast_or
+from actnerf_lite.configs import WorkcellConfig
 from actnerf_lite.objects.render import SceneRenderer
 from actnerf_lite.robot.arms import PARK, Execution, arm_list, site_pose
 from actnerf_lite.robot.capture import Capture, WristCameras
@@ -86,7 +86,7 @@ class Workcell:
         self.spec = compose_spec(obj, layout, timestep=timestep)
         self.model = self.spec.compile()
         self.data = mujoco.MjData(self.model)
-        size = fast_or(128, 64) if image_size is None else int(image_size)
+        size = WorkcellConfig().image_size if image_size is None else int(image_size)
         if size < 8:
             raise ValueError(f"image_size must be at least 8 pixels, got {image_size}")
         self.intr = Intrinsics(size, size, CAMERA_FOVY_DEG)
