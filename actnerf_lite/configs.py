@@ -40,7 +40,24 @@ def default_text(cls: type, name: str) -> str:
 
 
 @dataclass
-class FitConfig:
+class TrainingConfig:
+    """The voxel-grid field and its optimisation, shared by the ensemble (:class:`FitConfig`) and
+    the ActiveNeRF learner (:class:`ActiveNeRFConfig`) so that the two differ only in the model and
+    the loss. A base class, not a nested one: the fields stay flat, so ``cfg.lr``, the flags and the
+    settings saved with a model (a flat dict) read as before."""
+
+    resolution: int = field(default_factory=lambda: fast_or(64, 32))  # voxels per side
+    batch_rays: int = 4096  # rays per training step
+    n_samples: int = 64  # samples per ray inside the cube
+    lr: float = 0.1  # Adam's learning rate of the field
+    lr_decay_steps: int = 2000  # lr halves every this many steps (counted over all fits)
+    mask_weight: float = 0.1  # opacity vs mask (segmented images); 0: the colour loss alone
+    warmup_steps: int = 30  # steps after each space carving before the occupancy follows the density
+    occupancy_every: int = 16  # refresh the occupancy grid every this many steps
+
+
+@dataclass
+class FitConfig(TrainingConfig):
     """NeRF training settings and the default training budget (``python -m actnerf_lite bench``
     measures them on this machine; the ensemble's module docstring explains the occupancy
     scheme)."""
@@ -48,17 +65,48 @@ class FitConfig:
     #: default budget in steps of ``fit``, ``fit_object`` and the fits of ``reproduce table3``:
     #: reproducible, unlike seconds (``--seconds`` stays an option for benchmarks)
     steps: int = field(default_factory=lambda: fast_or(400, 60))
-    batch_rays: int = 4096
-    n_samples: int = 64  # samples per ray inside the cube
-    lr: float = 0.1
-    lr_decay_steps: int = 2000  # lr halves every this many steps (counted over all fits)
-    mask_weight: float = 0.1  # opacity vs mask (segmented images)
     carve_votes: int = 2  # views that must see a cell as background before it is carved empty
-    warmup_steps: int = 30  # steps after each space carving before the occupancy follows the density
-    occupancy_every: int = 16  # refresh the occupancy grid every this many steps
     #: Adam learning rate of the pose groups' corrections (actnerf_lite.nerf.pose_refinement; metres and
     #: radians, decayed like ``lr``); 0 keeps every view at its stored pose
     pose_lr: float = 1e-3
+
+
+@dataclass
+class FitObjectConfig:
+    """The ground-truth views of :func:`actnerf_lite.nerf.training.fit_object` (no robot): where the
+    training cameras are, how many, their size, and the ensemble's size."""
+
+    #: where the training cameras are: above the object, its upper hemisphere or the whole sphere
+    view_set: str = field(default="hemisphere", metadata={"choices": ("top", "hemisphere", "sphere")})
+    n_views: int = field(default_factory=lambda: fast_or(30, 12))  # training views
+    image_size: int = field(default_factory=lambda: fast_or(64, 32))  # px per side of every view
+    members: int = 5  # ensemble size M (paper: 5)
+    n_validation: int = field(default_factory=lambda: fast_or(64, 32))  # held-out views over the sphere
+
+    @classmethod
+    def table3(cls) -> "FitObjectConfig":
+        """The model of each Table III object: fitted on views over the whole sphere (the flip
+        shows the underside), one validation view."""
+        return cls(view_set="sphere", n_views=fast_or(24, 16), image_size=fast_or(64, 32), members=fast_or(5, 3),
+                   n_validation=1)
+
+
+@dataclass
+class EvalConfig:
+    """How a model's shape is scored against the true mesh (:func:`actnerf_lite.nerf.metrics.fscore`)."""
+
+    fscore_points: int = field(default_factory=lambda: fast_or(100_000, 20_000))  # surface samples of each mesh
+
+
+@dataclass
+class WorkcellConfig:
+    """The simulated workcell's camera and reachability map (:class:`actnerf_lite.robot.workcell.Workcell`)."""
+
+    image_size: int = field(default_factory=lambda: fast_or(128, 64))  # px per side of the arms' captures
+    #: the reachability map's grid steps: radius (m), elevation and azimuth (deg); the fast mode's coarser grid
+    #: leaves more poses to IK
+    reach_steps: tuple[float, float, float] = field(default_factory=lambda: fast_or((0.05, 10.0, 15.0),
+                                                                                     (0.1, 20.0, 30.0)))
 
 
 #: The view-selection policies (:func:`actnerf_lite.active.policies.make_policy`): ours (paper IV-C), the
@@ -72,23 +120,32 @@ REFINEMENTS: tuple[str, ...] = ("pattern", "gradient", "none")
 
 
 @dataclass
-class PlannerConfig:
+class CandidateConfig:
+    """The candidate views (paper IV-B): seeded samples of the view shell, kept where the object
+    stays in frame, scored on small renders. Shared by the planner (:class:`PlannerConfig`) and the
+    model-based baselines (:class:`AcquisitionConfig`) as a base class, so every policy scores the
+    same candidates and ``cfg.n_candidates`` reads as before."""
+
+    n_candidates: int = field(default_factory=lambda: fast_or(300, 64))  # shell samples per branch
+    shell: tuple[float, float] = (0.8, 1.2)  # candidate radii, times r0
+    border_margin: float = 0.04  # share of the image width kept free around the object
+    score_image_size: int = field(default_factory=lambda: fast_or(20, 12))  # px, square candidate renders
+    score_samples: int = field(default_factory=lambda: fast_or(32, 24))  # samples per ray
+
+
+@dataclass
+class PlannerConfig(CandidateConfig):
     """Next-best-action search (paper IV-B, eq. 6-8): the authors' settings where they state one;
     the fast mode shrinks the sizes."""
 
     lam: float = 1.0  # lambda of L = lambda Gamma - U (eq. 6)
     flip_cost: float = 1.0  # alpha_3 of eq. 8, the cost of a Flip
     allow_flip: bool = True  # search the Flip branch whenever the robot state offers a flip pose
-    measure: str = "rgb"  # uncertainty measure, one of MEASURES
-    n_candidates: int = field(default_factory=lambda: fast_or(300, 64))  # shell samples per branch
+    measure: str = field(default="rgb", metadata={"choices": MEASURES})  # uncertainty measure (eq. 3-5)
     k: int = field(default_factory=lambda: fast_or(10, 4))  # diverse candidates refined per branch
     min_sep_deg: float = 40.0  # their separation, seen from the object
-    shell: tuple[float, float] = (0.8, 1.2)  # candidate radii, times r0
-    score_image_size: int = field(default_factory=lambda: fast_or(20, 12))  # px, square candidate renders
-    score_samples: int = field(default_factory=lambda: fast_or(32, 24))  # samples per ray
     norm_poses: int = field(default_factory=lambda: fast_or(64, 24))  # sphere poses of the normaliser
-    border_margin: float = 0.04  # share of the image width kept free around the object
-    refine: str = "pattern"  # one of REFINEMENTS
+    refine: str = field(default="pattern", metadata={"choices": REFINEMENTS})  # the local refinement
     refine_iters: int = field(default_factory=lambda: fast_or(6, 2))  # pattern-search iterations
     # from iteration refine_keep_after on, only the refine_keep best candidates go on refining
     # (3 after 2: 40 % faster decisions, the same chosen loss on 6 of 6 seeds; bench_planner.py)
@@ -173,6 +230,8 @@ class Table3Config:
     """
 
     n_cases: int = field(default_factory=lambda: fast_or(30, 3))  # post-flip cases per object
+    #: the objects (None: all five); a case's folder is its object's, so this does not change a case
+    objects: tuple[str, ...] | None = field(default_factory=lambda: fast_or(None, ("cheezit",)))
     # "flips": from real workcell flips, captures taken by the arms and segmented; "synthetic": seeded
     # errors (yaw up to 15 deg, 2-10 mm) with ground-truth renders
     case_source: str = "flips"
@@ -198,6 +257,7 @@ class SweepConfig:
     """
 
     seeds: tuple[int, ...] = field(default_factory=lambda: fast_or((0, 1, 2), (0,)))
+    objects: tuple[str, ...] | None = field(default_factory=lambda: fast_or(None, ("rubiks",)))  # None: all five
     rows: tuple[str, ...] | None = None
     iterations: int = field(default_factory=lambda: LoopConfig().iterations)
     use_ray: bool = False
@@ -233,43 +293,27 @@ class GSRConfig:
 
 
 @dataclass
-class ActiveNeRFConfig:
+class ActiveNeRFConfig(TrainingConfig):
     """The ActiveNeRF learner (Pan et al., ECCV 2022): one voxel-grid field with a variance head.
 
-    The optimisation settings match :class:`FitConfig` so that ActiveNeRF and the ensemble differ
-    only in the model and the loss; ``beta_min`` and ``density_weight`` are ActiveNeRF's own.
+    The field and its optimisation are :class:`TrainingConfig`'s, as the ensemble's, so that
+    ActiveNeRF and the ensemble differ only in the model and the loss; the fields below are
+    ActiveNeRF's own.
     """
 
-    resolution: int = field(default_factory=lambda: fast_or(64, 32))  # voxels per side
-    batch_rays: int = 4096
-    n_samples: int = 64  # samples per ray inside the cube
-    lr: float = 0.1
-    lr_decay_steps: int = 2000  # lr halves every this many steps
     beta_min: float = 0.01  # floor of the per-sample variance beta^2 (ActiveNeRF's beta_min)
     beta_init: float = 0.0  # initial variance logit everywhere: beta^2 = softplus(0) + 0.01 = 0.70
     density_weight: float = 0.01  # weight of the mean-density term (ActiveNeRF's w)
     # "stable": each ray's loss weighted by its (detached) variance, the weights detached in it;
     # "activenerf": the loss as ActiveNeRF's code has it (see actnerf_lite.active.activenerf)
-    loss: str = "stable"
-    # opacity vs mask, as the ensemble trains on segmented views (0: ActiveNeRF's loss alone)
-    mask_weight: float = 0.1
-    warmup_steps: int = 30  # steps before the occupancy grid follows the learned density
-    occupancy_every: int = 16  # refresh the occupancy grid every this many steps
+    loss: str = field(default="stable", metadata={"choices": ("stable", "activenerf")})
 
 
 @dataclass
-class AcquisitionConfig:
-    """How the model-based baselines (ActiveNeRF, FisherRF) score candidate views.
+class AcquisitionConfig(CandidateConfig):
+    """How the model-based baselines (ActiveNeRF, FisherRF) score candidate views: the planner's
+    candidates (:class:`CandidateConfig`), rendered small, as the planner scores them."""
 
-    The candidates are those of the planner (:class:`PlannerConfig`: the same count, shell and
-    border margin), rendered small, as the planner scores them.
-    """
-
-    n_candidates: int = field(default_factory=lambda: fast_or(300, 64))
-    shell: tuple[float, float] = (0.8, 1.2)
-    border_margin: float = 0.04  # share of the image width kept free around the object
-    image_size: int = field(default_factory=lambda: fast_or(20, 12))  # px per side of a candidate render
-    n_samples: int = field(default_factory=lambda: fast_or(32, 24))  # samples per ray
     n_alternatives: int = 10  # fallback poses returned with the choice, best first
 
 

@@ -41,6 +41,50 @@ def test_zero_means_zero():
     assert PlannerConfig(flip_cost=0.0, lam=0.0).flip_cost == 0.0
 
 
+def test_shared_settings_are_stated_once():
+    from dataclasses import fields
+
+    from actnerf_lite.configs import AcquisitionConfig, ActiveNeRFConfig, CandidateConfig, FitConfig, TrainingConfig
+
+    own = lambda cls: set(cls.__dict__["__annotations__"])  # noqa: E731  (the fields a class states itself)
+    assert not own(FitConfig) & own(ActiveNeRFConfig) and not own(PlannerConfig) & own(AcquisitionConfig)
+    shared = {f.name for f in fields(TrainingConfig)}
+    assert {"batch_rays", "n_samples", "lr", "lr_decay_steps", "mask_weight", "warmup_steps",
+            "occupancy_every"} <= shared
+    assert {"n_candidates", "shell", "border_margin", "score_image_size", "score_samples"} == {
+        f.name for f in fields(CandidateConfig)}
+    a, p = AcquisitionConfig(), PlannerConfig()
+    assert all(getattr(a, f.name) == getattr(p, f.name) for f in fields(CandidateConfig))
+    assert all(getattr(FitConfig(), n) == getattr(ActiveNeRFConfig(), n) for n in shared)
+
+
+def test_fast_sizes_live_in_the_configs_alone():
+    import subprocess
+    from pathlib import Path
+
+    root = Path(__file__).resolve().parents[1] / "actnerf_lite"
+    out = subprocess.run(["grep", "-rln", "--include=*.py", "fast_or(", str(root)], capture_output=True,
+                         text=True).stdout.split()
+    assert sorted(Path(p).name for p in out) == ["config.py", "configs.py"]
+
+
+def test_a_model_saved_before_the_resolution_was_a_setting_loads(monkeypatch):
+    """The ensemble's state from the code before: its settings without ``resolution`` (saved apart)."""
+    from dataclasses import asdict
+
+    from actnerf_lite.configs import FitConfig
+    from actnerf_lite.nerf.ensemble import NerfEnsemble
+
+    monkeypatch.setenv("ACTNERF_FAST", "1")
+    ens = NerfEnsemble(0.05, 2, 12, seed=0, device="cpu")
+    state = ens.state_dict()
+    old = {k: v for k, v in asdict(ens.config).items() if k != "resolution"}
+    state["config"] = old
+    back = NerfEnsemble.from_state_dict(state, "cpu")
+    assert back.resolution == 12 == back.config.resolution
+    assert FitConfig(**old).lr == back.config.lr
+
+
 def test_a_nested_loop_config_round_trips_through_its_saved_config_json(tmp_path):
     """LoopConfig holds the stages' settings (fit, planner, grasp, recovery: the loop's preset);
     config.json gives back the same config, tuples included, and a folder written before the

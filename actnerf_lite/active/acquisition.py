@@ -25,9 +25,9 @@ from actnerf_lite.geometry import check_finite_pose, flip_transform, invert
 
 
 def scoring_intrinsics(intr: Intrinsics | None, config: AcquisitionConfig) -> Intrinsics:
-    """The camera's field of view (45 degrees without one) at ``config.image_size`` px per side."""
+    """The camera's field of view (45 degrees without one) at ``config.score_image_size`` px per side."""
     fovy = intr.fovy_deg if intr is not None else CAMERA_FOVY_DEG
-    return Intrinsics(config.image_size, config.image_size, fovy)
+    return Intrinsics(config.score_image_size, config.score_image_size, fovy)
 
 
 def offered_flip(state: pl.RobotState, flip_axis: str = "x") -> np.ndarray | None:

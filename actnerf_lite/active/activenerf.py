@@ -382,6 +382,6 @@ class ActiveNeRFPolicy:
         cfg = self.config or AcquisitionConfig()
         score_intr = scoring_intrinsics(intr, cfg)
         T_world, T_obj, counts = candidate_poses(ensemble, dataset, robot_state, score_intr, rng, cfg)
-        scores = expected_variance_reduction(ensemble, T_obj, score_intr, cfg.n_samples)
+        scores = expected_variance_reduction(ensemble, T_obj, score_intr, cfg.score_samples)
         return ranked_action(robot_state, T_world, T_obj, scores, counts, t0, cfg.n_alternatives,
                              note="U: ActiveNeRF's expected variance reduction (sum over the view's samples)")

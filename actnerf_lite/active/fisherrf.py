@@ -177,7 +177,7 @@ class FisherRFPolicy:
     the reachable, in-frame shell candidates, the one with the largest expected information gain.
 
     The training views' Fisher information is computed at the candidates' resolution (each
-    training pose re-rendered at ``config.image_size``), so that a candidate's information is
+    training pose re-rendered at ``config.score_image_size``), so that a candidate's information is
     compared with the training set's per view, as the same camera would collect it.
     Flips like the random and furthest baselines: whenever the loop offers one (the state's
     ``flip_pose``), the view is chosen for the object after the flip.
@@ -206,8 +206,8 @@ class FisherRFPolicy:
         score_intr = scoring_intrinsics(intr, cfg)
         T_after = offered_flip(robot_state, self.flip_axis)
         T_world, T_obj, counts = candidate_poses(ensemble, dataset, robot_state, score_intr, rng, cfg, T_after)
-        H_train = fisher_diagonal(field, self.member, dataset.poses, score_intr, cfg.n_samples)
-        gain = information_gain(field, self.member, T_obj, score_intr, H_train, self.reg_lambda, cfg.n_samples)
+        H_train = fisher_diagonal(field, self.member, dataset.poses, score_intr, cfg.score_samples)
+        gain = information_gain(field, self.member, T_obj, score_intr, H_train, self.reg_lambda, cfg.score_samples)
         return ranked_action(robot_state, T_world, T_obj, gain, counts, t0, cfg.n_alternatives, T_after,
                              flip_cost=self.flip_cost,
                              note=f"U: FisherRF's expected information gain (member {self.member})")

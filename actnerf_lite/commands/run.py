@@ -5,67 +5,44 @@ import argparse
 import sys
 import time
 
-from actnerf_lite.configs import POLICY_NAMES, LoopConfig
+from actnerf_lite.cli_flags import add_config_flags, config_from_args
+from actnerf_lite.configs import MEASURES, POLICY_NAMES, LoopConfig
 
 HELP = "run the active-learning loop in the workcell: learn an object's NeRF by choosing views (and flipping it)"
 
-_DEFAULTS = LoopConfig()
+#: The flags whose spelling, choices or help is not the generated one (every other LoopConfig field,
+#: nested ones too, has its generated flag: ``--initial-views``, ``--planner.k``, ``--recovery.loss``).
+FLAGS: dict[str, dict] = {
+    "object": {"help": "basket, cheezit, mug, rubiks, spam or a textured .obj"},
+    "object_size": {"option_strings": ["--size", "--object-size"], "metavar": "M",
+                    "help": "rescale the object so that its largest extent is M metres (default: its real size; "
+                            "a mesh file's own units are read as metres)"},
+    "up_axis": {"choices": ["z", "y"],
+                "help": "the mesh file's up direction; y (the usual export) is turned z-up"},
+    "policy": {"choices": POLICY_NAMES, "help": "how the next view is chosen"},
+    "masks": {"choices": ["classical", "sim"],
+              "help": "segment captures with the classical segmenter or take the simulator's ids"},
+    "planner.measure": {"option_strings": ["--measure", "--planner.measure"],
+                        "choices": [m for m in MEASURES if m != "depth"],
+                        "help": "uncertainty measure of the 'ours' policy (Table II)"},
+}
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
-    d = _DEFAULTS
-    p.add_argument("--object", default=d.object,
-                   help=f"basket, cheezit, mug, rubiks, spam or a textured .obj (default {d.object})")
-    p.add_argument("--size", type=float, default=d.object_size, metavar="M",
-                   help="rescale the object so that its largest extent is M metres (default: its real size; "
-                        "a mesh file's own units are read as metres)")
-    p.add_argument("--up-axis", default=d.up_axis, choices=["z", "y"],
-                   help=f"the mesh file's up direction; y (the usual export) is turned z-up (default {d.up_axis})")
-    p.add_argument("--policy", default=d.policy, choices=POLICY_NAMES,
-                   help=f"how the next view is chosen (default {d.policy})")
-    p.add_argument("--flip", action=argparse.BooleanOptionalAction, default=d.flip,
-                   help="allow the robot to flip the object once (default: yes)")
-    p.add_argument("--iterations", type=int, default=d.iterations,
-                   help=f"iterations after the start (default {d.iterations})")
-    p.add_argument("--seed", type=int, default=d.seed)
-    p.add_argument("--budget", type=float, default=d.budget,
-                   help="stop before the action that would take the cumulative cost Γ past this "
-                        "(paper: 2 without flip, 3 with)")
-    p.add_argument("--masks", default=d.masks, choices=["classical", "sim"],
-                   help="segment captures with the classical segmenter or take the simulator's ids")
-    p.add_argument("--measure", default=d.measure, choices=["rgb", "entropy", "epistemic", "total"],
-                   help="uncertainty measure of the 'ours' policy (Table II)")
-    p.add_argument("--steps-per-iteration", type=int, default=d.steps_per_iteration,
-                   help=f"training steps after each iteration (default {d.steps_per_iteration}; "
-                        f"start: {d.initial_steps})")
-    p.add_argument("--oracle-pose", action="store_true",
-                   help="ablation: after the flip, take the simulator's true pose instead of re-acquiring it "
-                        "(what ActiveNeRF's protocol is given)")
-    p.add_argument("--no-refine-pose", dest="refine_pose", action="store_false",
-                   help="ablation: keep the re-acquired pose after the flip instead of refining it with the "
-                        "model (as the paper does); the folder ends in _norefine")
-    p.add_argument("--min-views-before-flip", type=int, default=d.min_views_before_flip,
-                   help="the robot's own flip waits until the model holds this many views (default "
-                        f"{d.min_views_before_flip}; 0: flip as soon as a grasp passes, as the paper's protocol "
-                        "does); another value adds _minviews<N> to the folder")
+    add_config_flags(p, LoopConfig, flags=FLAGS)
     p.add_argument("--out", default=None, help="run folder (default runs/<object>_<policy>[_flip]_s<seed>)")
     p.add_argument("--resume", action="store_true", help="continue the run in --out from its latest checkpoint")
     p.add_argument("--json", action="store_true", help="print the final metrics as one JSON object on the last line")
 
 
 def run(args: argparse.Namespace) -> dict:
-    from dataclasses import replace
-
     from actnerf_lite.active.loop import ActiveLearningLoop, default_run_dir, describe
     from actnerf_lite.objects import check_mesh_units
     from actnerf_lite.progress import progress
 
-    if not args.resume and args.size is None:
-        check_mesh_units(args.object, args.up_axis)
-    cfg = replace(_DEFAULTS, object=args.object, object_size=args.size, up_axis=args.up_axis, policy=args.policy,
-                  flip=args.flip, iterations=args.iterations, seed=args.seed, budget=args.budget, masks=args.masks,
-                  measure=args.measure, steps_per_iteration=args.steps_per_iteration, oracle_pose=args.oracle_pose,
-                  refine_pose=args.refine_pose, min_views_before_flip=args.min_views_before_flip)
+    cfg = config_from_args(args, LoopConfig)
+    if not args.resume and cfg.object_size is None:
+        check_mesh_units(cfg.object, cfg.up_axis)
     out = args.out or default_run_dir(cfg)
     terminal = sys.stderr.isatty() and not args.json
     bar = progress(cfg.iterations + 1, "run", enabled=terminal)

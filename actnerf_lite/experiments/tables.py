@@ -192,11 +192,10 @@ def write_csv(summaries: dict[str, dict], path: Path) -> Path:
 
 
 # ---------------------------------------------------------------------------------- tables
-def _objects(objects) -> tuple[str, ...]:
-    from actnerf_lite.config import fast_or
+def _objects(objects, cfg: SweepConfig) -> tuple[str, ...]:
     from actnerf_lite.objects import OBJECT_NAMES
 
-    return tuple(objects) if objects else fast_or(OBJECT_NAMES, ("rubiks",))
+    return tuple(objects) if objects else (cfg.objects or OBJECT_NAMES)
 
 
 def reproduce(name: str, sections: Sequence[str], objects: Sequence[str] | None = None,
@@ -215,7 +214,7 @@ def reproduce(name: str, sections: Sequence[str], objects: Sequence[str] | None 
     if bad:
         raise ValueError(f"unknown {'policies' if by == 'policy' else 'measures'} {', '.join(bad)}: choose from "
                          f"{', '.join(known)}")
-    objects, seeds = _objects(objects), tuple(cfg.seeds)
+    objects, seeds = _objects(objects, cfg), tuple(cfg.seeds)
     base = replace(base or LoopConfig(), iterations=cfg.iterations)
     out = Path(out_dir)
     root = Path(cfg.runs_root) if cfg.runs_root else out / "runs"
