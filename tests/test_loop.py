@@ -196,7 +196,7 @@ def test_a_real_flip_of_the_grasp_the_model_scored(tmp_path, monkeypatch):
     grasp = rec["grasp"]
     assert grasp["flip_possible"] and grasp["score"] >= grasp["threshold"], grasp
     assert rec["kind"] == "flip" and rec["flip"]["executed"], rec["flip"]
-    assert rec["flips_done"] == 1 == loop.flips_done
+    assert rec["flips_done"] == 1 == loop.state.flips_done
     assert len(flipped) == 1 and flipped[0] is not None  # the model's grasp, not the workcell's default
     assert T_true[2, 2] < -0.9  # the simulator's truth: turned over
 
