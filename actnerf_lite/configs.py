@@ -235,7 +235,7 @@ class Table3Config:
     # "flips": from real workcell flips, captures taken by the arms and segmented; "synthetic": seeded
     # errors (yaw up to 15 deg, 2-10 mm) with ground-truth renders
     case_source: str = "flips"
-    seed: int = 0  # the fits (seed + object index), the cases and the recoveries
+    seed: int = 0  # the fits, the cases and the recoveries: streams per object of one SeedSequence (table3.py)
     fit_steps: int = field(default_factory=lambda: FitConfig().steps)  # training steps of each object's model
     recovery: RecoveryConfig = field(default_factory=lambda: RecoveryConfig(
         optimisers=("nelder-mead", "cobyla", "powell", "adam")))  # every row of the table
@@ -273,7 +273,7 @@ class GSRConfig:
     best grasp through the estimate, a lift and a hold."""
 
     n_placements: int = field(default_factory=lambda: fast_or(12, 1))  # per run folder
-    seed: int = 0  # placements (seed + 1000 x object index: the same for every policy) and the workcell
+    seed: int = 0  # placements and workcell: streams per object of one SeedSequence, the same for every policy
     faces: tuple[str, ...] = ()  # resting faces to place on (empty: the object's graspable ones)
     offset_m: float = 0.03  # placements within this distance of the table centre
     yaw_prior_deg: float = 30.0  # the prior's yaw is off by at most this; hypotheses span +- this

@@ -14,12 +14,13 @@ import pytest
 
 from actnerf_lite.configs import GSRConfig, LoopConfig, PlannerConfig
 from actnerf_lite.constants import MIN_GRASP_HEIGHT_M
-from actnerf_lite.experiments.gsr import OUTCOMES, graspable_faces, gsr, gsr_table, placements
+from actnerf_lite.experiments.gsr import OUTCOMES, graspable_faces, gsr, gsr_sequence, gsr_table, placements
 from actnerf_lite.experiments.protocols import LOOSE
 from actnerf_lite.experiments.table3 import TABLES
 from actnerf_lite.objects import load_object
 from actnerf_lite.perception.grasping import best_grasp, gravity_rotation
 from actnerf_lite.robot.placement import resting_pose
+from actnerf_lite.seeding import SEEDING
 
 REPO = Path(__file__).resolve().parents[1]
 
@@ -135,12 +136,11 @@ def test_a_graspable_placement_is_estimated_grasped_lifted_and_held(spam_run):
     """The chain on a placement the hand can take (upside down: 5.1 cm across): lifted and held on
     the simulator's truth (every one of 6 seeded upright / upside-down placements of this model is)."""
     from actnerf_lite.experiments.gsr import attempt
-    from actnerf_lite.objects import OBJECT_NAMES
     from actnerf_lite.robot.flip import LIFT_M
     from actnerf_lite.robot.workcell import Workcell
 
     cfg = GSRConfig(n_hypotheses=3, n_refine=1)
-    place = placements(spam_run.obj, replace(cfg, n_placements=2), seed=1000 * OBJECT_NAMES.index("spam"))[1]
+    place = placements(spam_run.obj, replace(cfg, n_placements=2), gsr_sequence(cfg.seed, "spam", "placements"))[1]
     assert place.face == "upside_down" and place.face in graspable_faces(spam_run.obj)
     wc = Workcell("spam", seed=cfg.seed, image_size=cfg.image_size)
     try:
@@ -175,6 +175,7 @@ def test_measured_runs_are_read_back_and_tabulated_without_running(run_folder, t
     first = gsr([run_folder], cfg, tmp_path, progress=False)
     record = tmp_path / "gsr_runs" / f"{run_folder.name}.json"
     assert len(calls) == 2 and record.is_file() and first["per_policy"] == {"spam/ours_flip": 50.0}
+    assert json.loads(record.read_text())["seeding"] == SEEDING  # made with the SeedSequence streams
     again = gsr([run_folder], cfg, tmp_path, progress=False)  # read back: nothing measured twice
     assert len(calls) == 2 and again["rows"] == first["rows"]
     # --no-run: the table from the records alone, without the run folders
@@ -199,6 +200,24 @@ def test_measured_runs_are_read_back_and_tabulated_without_running(run_folder, t
     both = gsr([remade, seed1], cfg, tmp_path, progress=False)
     pooled = [r for r in both["rows"] if r["run"] == "all"]
     assert len(calls) == 6 and [(r["policy"], r["placements"], r["n_slipped"]) for r in pooled] == [("ours_flip", 4, 2)]
+    # a record made with the earlier seeds (no "seeding") is read back and tabulated as it is; beside
+    # records made with the streams the note says their placements differ
+    assert "earlier seeds" not in (tmp_path / "gsr.md").read_text()
+    old = tmp_path / "gsr_runs" / "spam_ours_flip_s1.json"
+    old.write_text(json.dumps({k: v for k, v in json.loads(old.read_text()).items() if k != "seeding"}))
+    mixed = gsr_table(objects=("spam",), config=replace(cfg, run_missing=False), out_dir=tmp_path)
+    assert mixed["rows"] == both["rows"] and len(calls) == 6
+    assert "1 of the records were measured with the earlier seeds" in (tmp_path / "gsr.md").read_text()
+
+
+def test_every_policy_meets_the_same_placements_of_an_object():
+    """The placements come from the object's stream of the config's seed, never the run's: the same
+    for every run of an object, other ones for another object or seed."""
+    spam, cfg = load_object("spam"), GSRConfig(n_placements=4)
+    ps = placements(spam, cfg, gsr_sequence(0, "spam", "placements"))
+    assert ps == placements(spam, cfg, gsr_sequence(0, "spam", "placements"))
+    assert ps != placements(spam, cfg, gsr_sequence(1, "spam", "placements"))
+    assert ps != placements(spam, cfg, gsr_sequence(0, "mug", "placements"))
 
 
 def test_each_run_variant_is_its_own_row(tmp_path):

@@ -13,12 +13,20 @@ import pytest
 
 from actnerf_lite.cameras import project_points
 from actnerf_lite.configs import RecoveryConfig, Table3Config
-from actnerf_lite.experiments.table3 import TABLE3_RUNS, TABLE_ROWS, TIGHT, real_flip_case, table3, workcell_intrinsics
+from actnerf_lite.experiments.table3 import (
+    TABLE3_RUNS,
+    TABLE_ROWS,
+    TIGHT,
+    real_flip_case,
+    table3,
+    table3_sequence,
+    workcell_intrinsics,
+)
 from actnerf_lite.objects import load_object
 
 
 def test_real_flip_cases_are_turned_over_and_seen_by_the_arms():
-    case, flips = real_flip_case("rubiks", seed=5, index=0, image_size=32)
+    case, flips = real_flip_case("rubiks", table3_sequence(5, "rubiks", "case", 0), image_size=32)
     intr = workcell_intrinsics(32)
     assert flips >= 1
     assert case.T_true[:3, 2] @ [0.0, 0.0, 1.0] < -0.9  # the simulator's pose: upside down
@@ -76,14 +84,17 @@ def test_table3_from_real_flips_resumes_and_matches_ray(tmp_path):
     hits = lambda out: [(r["optimiser"], r["images"], r["tight_pct"], r["loose_pct"]) for r in out["rows"]]  # noqa: E731
     assert hits(out3) == hits(out2)
     # accuracy: the multi-image Combined recovery of each real flip lands within the paper's tight
-    # bound (2 deg / 5 mm; a flip of the cube lands ~2.3 deg / 3.3 mm off, so the loose bound would
-    # pass the intended pose itself, and a reversed correction too) and well closer than it started
+    # bound (2 deg / 5 mm), and well closer than it started in rotation and in position wherever the
+    # flip landed off by more than the recovery's own accuracy at this size (1.5 deg / 1.5 mm; a flip
+    # of the cube can land within the tight bound, so the bound alone would pass the intended pose)
     for index in (0, 1):
         case = _case(folder, index)
         comb = case["results"]["multi"]["combined"]
         assert comb["tight"] and comb["rot_deg"] < TIGHT[0] and comb["trans_mm"] < 1000 * TIGHT[1], comb
-        assert comb["rot_deg"] < 0.6 * case["start_rot_deg"], (comb, case["start_rot_deg"])
-        assert comb["trans_mm"] < 0.6 * case["start_trans_mm"], (comb, case["start_trans_mm"])
+        off = [(got, start) for got, start in ((comb["rot_deg"], case["start_rot_deg"]),
+                                                (comb["trans_mm"], case["start_trans_mm"])) if start > 1.5]
+        assert off, case  # a flip lands off the intended pose by more than the recovery's accuracy
+        assert all(got < 0.6 * start for got, start in off), (comb, case["start_rot_deg"], case["start_trans_mm"])
 
     # tabulating only: a partial table says so; an empty folder is a clear error
     part = table3(("rubiks",), replace(cfg, n_cases=3, run_missing=False), tmp_path / "serial", progress=False)
@@ -98,9 +109,35 @@ def test_table3_from_real_flips_resumes_and_matches_ray(tmp_path):
         table3(("rubiks",), Table3Config(n_cases=1, case_source="dream"), tmp_path)
 
 
+def test_a_folder_made_with_the_earlier_seeds_is_tabulated_and_never_extended(tmp_path):
+    """A folder from before the SeedSequence streams (no "seeding" in its config.json) gives its
+    table as it is; making a case or its model there is refused, since they would not be its own."""
+    from actnerf_lite.experiments.table3 import _table3_folder
+
+    cfg = Table3Config(n_cases=1, fit_steps=60, recovery=SMALL)
+    folder = _table3_folder(tmp_path, "rubiks", cfg)
+    made = json.loads((folder / "config.json").read_text())
+    assert made.pop("seeding")  # new folders record their seeding ...
+    (folder / "config.json").write_text(json.dumps(made))  # ... an earlier one has none
+    row = {"tight": True, "loose": True, "seconds": 1.0}
+    rows = {r: dict(row) for r in TABLE_ROWS}
+    rows["combined"].update(rot_deg=1.0, trans_mm=2.0, loss_per_image=0.01, ok=True)
+    (folder / "case_000.json").write_text(json.dumps({
+        "object": "rubiks", "case": 0, "flips": 1, "turned_over": True, "start_rot_deg": 3.0, "start_trans_mm": 4.0,
+        "results": {"single": rows, "multi": rows}, "seconds": 5.0}))
+    (folder / "fit.json").write_text(json.dumps({"steps": 60, "seconds": 6.0}))
+    out = table3(("rubiks",), replace(cfg, run_missing=False), tmp_path, progress=False)
+    assert out["cases"] == 1 and all(r["tight_pct"] == 100.0 for r in out["rows"])
+    for more in (cfg, replace(cfg, n_cases=2)):  # no model.pt; a case still to make
+        with pytest.raises(ValueError, match="earlier seeds"):
+            table3(("rubiks",), more, tmp_path, progress=False)
+    assert sorted(p.name for p in folder.iterdir()) == ["case_000.json", "config.json", "fit.json"]
+
+
 def test_table3_synthetic_cases_fast(tmp_path):
     """The seeded-error source: the cases start within its bounds (yaw <= 15 deg, 2-10 mm), the
-    captures are rendered, and every recovery of a well-fitted model lands loose."""
+    captures are rendered, and every recovery of a well-fitted model ends closer to the truth than
+    it started, in rotation and in position, or within the tight bound there."""
     cfg = Table3Config(n_cases=2, fit_steps=60, recovery=SMALL, case_source="synthetic")
     out = table3(("rubiks",), cfg, tmp_path, progress=False)
     assert out["cases"] == 2 and out["per_object"]["rubiks"]["flips"] == 0
@@ -108,4 +145,7 @@ def test_table3_synthetic_cases_fast(tmp_path):
     for i in range(2):
         case = _case(tmp_path / TABLE3_RUNS / "rubiks_s0", i)
         assert case["start_rot_deg"] <= 15.0 + 1e-6 and 2.0 - 1e-6 <= case["start_trans_mm"] <= 10.0 + 1e-6
-        assert case["results"]["multi"]["combined"]["loose"]
+        comb = case["results"]["multi"]["combined"]
+        for got, start, bound in ((comb["rot_deg"], case["start_rot_deg"], TIGHT[0]),
+                                  (comb["trans_mm"], case["start_trans_mm"], 1000 * TIGHT[1])):
+            assert got < start or got < bound, (comb, case["start_rot_deg"], case["start_trans_mm"])

@@ -270,13 +270,14 @@ def below_views(folder: str | Path, n: int = 4, path: str | Path | None = None):
     import matplotlib.pyplot as plt
 
     from actnerf_lite.cameras import Intrinsics
+    from actnerf_lite.constants import CAMERA_FOVY_DEG
     from actnerf_lite.objects import load_object
     from actnerf_lite.objects.views import GroundTruthRenderer, exposed_mask, validation_poses
 
     folder = Path(folder)
     cfg, _, _ = load_run(folder)
     obj = load_object(cfg["object"], cfg.get("object_size"), cfg.get("up_axis", "z"))
-    intr = Intrinsics(cfg["image_size"], cfg["image_size"], 45.0)
+    intr = Intrinsics(cfg["image_size"], cfg["image_size"], CAMERA_FOVY_DEG)
     poses = validation_poses(obj, cfg["n_validation"])
     below = poses[~exposed_mask(poses)]
     below = below[np.argsort(below[:, 2, 3])[:n]]  # the lowest cameras

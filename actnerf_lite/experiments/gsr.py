@@ -30,6 +30,13 @@ configuration and the SHA-256 of the ``model.pt`` they were made on), written as
 finishes: a later call reads back the runs it has, so a stopped measurement resumes and a new run
 adds one record; ``--no-run`` tabulates the records alone (the run folders' models are not needed).
 
+The placements and the workcell draw from the config's seed through one ``SeedSequence``
+(:func:`actnerf_lite.seeding.experiment_sequence`, :func:`gsr_sequence`): a stream per object (its
+index in ``OBJECT_NAMES``), never per run, so every policy's model of an object meets the same
+placements. A record without ``seeding`` was made with the earlier seeds (an offset of the seed
+per object): it is read back and tabulated as it is, and the table's note says when such records
+sit beside new ones (their placements are not the same).
+
 Measured (real mode, defaults, 12 placements per run on two 20-iteration Cheez-It runs of ours
 with the flip, 2 CPU cores at load 4-6, 563 s in all): 22 of 24 lifted and held (91.7 %; the
 paper: 71 %); the pose estimates were within 1.7 deg / 2 mm of the truth every time; both
@@ -56,6 +63,7 @@ from actnerf_lite.geometry import recovery_cameras
 from actnerf_lite.objects import OBJECT_NAMES
 from actnerf_lite.progress import track
 from actnerf_lite.runfolder import RunFolder, differing_keys, stored_config, write_json
+from actnerf_lite.seeding import SEEDING, experiment_sequence, int_seed
 
 #: The failure classes of a placement, in the order they are reported.
 OUTCOMES: tuple[str, ...] = ("ok", "pose", "no grasp", "no plan", "slipped", "dropped", "capture", "other")
@@ -64,6 +72,15 @@ OUTCOMES: tuple[str, ...] = ("ok", "pose", "no grasp", "no plan", "slipped", "dr
 #: the bound the flip applies to a grasp too (the mug's 7.8 cm body fits; the grasp generator
 #: keeps 5 mm free on the *model's* width, ``grasping.MAX_WIDTH_M``).
 SPAN_SPARE_M = 0.001
+#: The grasp success rate's consumers under each object's stream, in spawn order: the placements,
+#: the workcell's noise. Append, never reorder.
+GSR_STREAMS: tuple[str, ...] = ("placements", "workcell")
+
+
+def gsr_sequence(seed: int, name: str, stream: str) -> np.random.SeedSequence:
+    """The ``SeedSequence`` of the grasp success rate's ``stream`` (one of :data:`GSR_STREAMS`) for
+    object ``name`` from the config's ``seed``: the same for every run of that object."""
+    return experiment_sequence("gsr", seed, OBJECT_NAMES.index(name), GSR_STREAMS.index(stream))
 
 
 @dataclass
@@ -110,7 +127,7 @@ def graspable_faces(obj) -> tuple[str, ...]:
     return tuple(out)
 
 
-def placements(obj, config: GSRConfig, seed: int) -> list[Placement]:
+def placements(obj, config: GSRConfig, seed: int | np.random.SeedSequence) -> list[Placement]:
     """``config.n_placements`` seeded placements, cycling through the faces (``config.faces``, or
     :func:`graspable_faces`): a yaw uniform in [0, 360), an offset uniform in a disc of radius
     ``offset_m``, a prior yaw off by up to ``yaw_prior_deg``."""
@@ -324,15 +341,14 @@ def measure_run(folder: str | Path, config: GSRConfig, out_dir: str | Path = "."
 
     model, name, label = load_run(folder)
     t0 = time.perf_counter()
-    wc = Workcell(name, seed=config.seed, image_size=config.image_size)
+    wc = Workcell(name, seed=int_seed(gsr_sequence(config.seed, name, "workcell")), image_size=config.image_size)
     try:
-        seed = config.seed + 1000 * OBJECT_NAMES.index(name)  # the same placements for every policy
-        tries = [attempt(wc, model, p, config) for p in track(placements(wc.obj, config, seed),
-                                                                desc=f"gsr {folder.name}", enabled=progress)]
+        todo = placements(wc.obj, config, gsr_sequence(config.seed, name, "placements"))
+        tries = [attempt(wc, model, p, config) for p in track(todo, desc=f"gsr {folder.name}", enabled=progress)]
     finally:
         wc.close()
     rec = {"run": folder.name, "object": name, "policy": label, "model_sha256": digest, "config": made,
-           "seconds": time.perf_counter() - t0,
+           "seeding": SEEDING, "seconds": time.perf_counter() - t0,
            "placements": [{"placement": i, "face": a.face, "ok": a.ok, "outcome": a.outcome,
                            "rot_err_deg": a.rot_err_deg, "pos_err_mm": 1000 * a.pos_err_m,
                            "grasp_score": a.grasp_score, "lift_cm": 100 * a.lift_m, "held_s": a.held_s,
@@ -371,6 +387,10 @@ def tabulate(records: list[dict], config: GSRConfig, out_dir: str | Path = ".") 
             f"lifted and held {cfg.hold_s:.0f} s. Failures: n_pose (estimate beyond 5 deg / 1 cm and the grasp "
             f"failed), n_no_grasp, n_no_plan, n_slipped, n_dropped. {len(records)} runs, {seconds:.0f} s of "
             f"measurement in all; one record per run in `{GSR_RUNS}/`.")
+    earlier = sum(rec.get("seeding") != SEEDING for rec in records)
+    if 0 < earlier < len(records):
+        note += (f" {earlier} of the records were measured with the earlier seeds: their placements are not the "
+                 "others'.")
     md, csv_path = write_table(rows, Path(out_dir), "gsr", note)
     write_table(places, Path(out_dir), "gsr_placements", "Every placement.")
     return {"table": "gsr", "rows": rows, "seconds": seconds, "markdown": str(md), "csv": str(csv_path),

@@ -16,10 +16,16 @@ within +-15 deg, 2 mm to 1 cm, ground-truth renders from 4 known cameras). The
 "Combined" row is the recovery's result: the lowest loss over every run, polished by Adam. Success:
 tight < 2 deg and < 0.5 cm, loose < 5 deg and < 1 cm.
 
-Every case has its own seed (``[seed + 1000 x object index, case]``) and is one file of its object's
-folder (``<out>/table3_runs/<object>_s<seed>/case_NNN.json``, beside the object's ``model.pt``), so
-the cases can be made in any order, on Ray workers or one after another here, a stopped run resumes
-with the missing ones, and the table is built from the files.
+Every random draw comes from the config's seed through one ``SeedSequence``
+(:func:`actnerf_lite.seeding.experiment_sequence`, keyed by :data:`TABLE3_STREAMS`): per object (its
+index in ``OBJECT_NAMES``, so one object alone gives its rows of the full table) a stream for its
+model's fit, one per case (the placements, the flips and the workcell's noise) and one per case's
+recoveries. Every case is one file of its object's folder
+(``<out>/table3_runs/<object>_s<seed>/case_NNN.json``, beside the object's ``model.pt``), so the
+cases can be made in any order, on Ray workers or one after another here, a stopped run resumes
+with the missing ones, and the table is built from the files. A folder made before these streams
+(no ``seeding`` in its ``config.json``: its seeds were offsets of the config's seed) is tabulated as
+it is, and refused where cases are still to make.
 
 Measured at the defaults (``reproduce table3 --ray``: 30 cases per object, 150 in all, 151 flips;
 2 Ray workers on 2 CPU cores, 48 min): Combined multi-image tight 99.3 %, loose 99.3 % (single-image
@@ -53,6 +59,7 @@ from actnerf_lite.objects import OBJECT_NAMES
 from actnerf_lite.perception.pose_recovery import reacquire
 from actnerf_lite.progress import track
 from actnerf_lite.runfolder import differing_keys, stored_config, write_json
+from actnerf_lite.seeding import SEEDING, child_sequence, experiment_sequence, int_seed
 
 #: Paper's Table III, (tight %, loose %) per (row, multi-image).
 PAPER_TABLE3: dict[tuple[str, bool], tuple[float, float]] = {
@@ -68,6 +75,15 @@ TABLE_ROWS = ("nelder-mead", "cobyla", "powell", "combined", "adam")
 CASE_SOURCES = ("flips", "synthetic")
 #: The recovery captures: 64 px (at 32 px a 5 deg turn of the small objects is under a pixel).
 CAPTURE_INTR = Intrinsics(64, 64, CAMERA_FOVY_DEG)
+#: Table III's consumers under each object's stream, in spawn order: the fit of its model, the
+#: cases (one child per case), the cases' recoveries (one child per case). Append, never reorder.
+TABLE3_STREAMS: tuple[str, ...] = ("fit", "case", "recovery")
+
+
+def table3_sequence(seed: int, name: str, stream: str, *path: int) -> np.random.SeedSequence:
+    """The ``SeedSequence`` of Table III's ``stream`` (one of :data:`TABLE3_STREAMS`) for object
+    ``name`` at ``path`` (a case's index) from the config's ``seed``."""
+    return experiment_sequence("table3", seed, OBJECT_NAMES.index(name), TABLE3_STREAMS.index(stream), *path)
 
 
 @dataclass
@@ -85,7 +101,7 @@ class PoseCase:
         return geo.pose_error(self.T_nominal, self.T_true)
 
 
-def post_flip_cases(obj, n: int, seed: int, max_yaw_deg: float = 15.0,
+def post_flip_cases(obj, n: int, seed: int | np.random.SeedSequence, max_yaw_deg: float = 15.0,
                     pos_range_m: tuple[float, float] = (0.002, 0.010), n_cameras: int = 4) -> list[PoseCase]:
     """``n`` seeded post-flip errors: the intended pose is upside down on the table (flipped about
     x), the true one turned by a yaw in +-``max_yaw_deg`` and shifted horizontally."""
@@ -103,26 +119,27 @@ def post_flip_cases(obj, n: int, seed: int, max_yaw_deg: float = 15.0,
     return cases
 
 
-def real_flip_case(name: str, seed: int, index: int, image_size: int = 64, max_yaw_deg: float = 45.0,
+def real_flip_case(name: str, seed: int | np.random.SeedSequence, image_size: int = 64, max_yaw_deg: float = 45.0,
                    max_offset_m: float = 0.02, n_cameras: int = 4, draws: int = 3) -> tuple[PoseCase | None, int]:
-    """Post-flip case ``index`` from a real flip in the workcell: the object put down upright (a
+    """A post-flip case from a real flip in the workcell: the object put down upright (a
     yaw within +-``max_yaw_deg`` of the workcell's placement, an offset within ``max_offset_m``),
     flipped with the default grasp (:meth:`~actnerf_lite.robot.workcell.Workcell.flip`); the nominal
     pose is the flip's intended one, the true pose the simulator's, and the recovery captures are
     taken by the arms from ``n_cameras`` cameras around the nominal pose and segmented
     (:func:`actnerf_lite.perception.segmentation.segment`), as the loop does.
 
-    Each case has its own random generator and workcell (seeded by ``[seed, index]``), so any case
-    can be made alone: a resumed Table III makes only the missing ones. A flip that does not turn
+    ``seed`` (an int or the case's ``SeedSequence``, :func:`table3_sequence`) gives the case its own
+    streams: child 0 the placements, child 1 the workcell's, so any case can be made alone and a
+    resumed Table III makes only the missing ones. A flip that does not turn
     the object over (or leaves no capture) is redrawn, at most ``draws`` times; after that the case
     is None. Returns the case and the number of flips executed."""
     from actnerf_lite.perception.segmentation import segment
     from actnerf_lite.robot.truth import Truth
     from actnerf_lite.robot.workcell import Workcell
 
-    seq = np.random.SeedSequence([seed, index])
-    rng = np.random.default_rng(seq)
-    wc = Workcell(name, seed=int(seq.generate_state(1)[0]), image_size=image_size)
+    seq = seed if isinstance(seed, np.random.SeedSequence) else np.random.SeedSequence(seed)
+    rng = np.random.default_rng(child_sequence(seq, 0))
+    wc = Workcell(name, seed=int_seed(child_sequence(seq, 1)), image_size=image_size)
     truth, table_z = Truth(wc), wc.layout.table_top_z
     try:
         for flips in range(1, draws + 1):
@@ -214,15 +231,23 @@ def table3(objects: tuple[str, ...] | None = None, config: Table3Config | None =
 
 def _table3_folder(out_dir: str | Path, name: str, cfg: Table3Config) -> Path:
     """The object's folder, made with the configuration of its model and cases; an existing folder
-    made with another one is refused (its cases would not be this table's)."""
+    made with another one is refused (its cases would not be this table's), and so is one made with
+    the earlier seeds where a case or the model is still to make (it is tabulated as it is)."""
     folder = Path(out_dir) / TABLE3_RUNS / f"{name}_s{cfg.seed}"
-    made = {**stored_config(cfg, ("n_cases", "objects", "use_ray", "address", "run_missing")), "object": name}
+    made = {**stored_config(cfg, ("n_cases", "objects", "use_ray", "address", "run_missing")), "object": name,
+            "seeding": SEEDING}
     path = folder / "config.json"
     if path.exists():
-        diff = differing_keys(json.loads(path.read_text()), made)
+        stored = json.loads(path.read_text())
+        diff = [k for k in differing_keys(stored, made) if k != "seeding"]
         if diff:
             raise ValueError(f"{folder} was made with another Table III configuration (differs in {', '.join(diff)}):"
                              f" use another --out, or delete that folder to start it again")
+        todo = [i for i in range(cfg.n_cases) if not _case_path(folder, i).exists()]
+        if stored.get("seeding") != SEEDING and cfg.run_missing and (todo or not (folder / MODEL_FILE).exists()):
+            raise ValueError(f"{folder} was made with the earlier seeds (offsets of the seed, no 'seeding' in its "
+                             f"config.json): its {len(todo)} missing cases would not be its own; tabulate it with "
+                             "--no-run, or use another --out")
     elif cfg.run_missing:
         folder.mkdir(parents=True, exist_ok=True)
         write_json(path, made)
@@ -277,12 +302,12 @@ def _fit_table3_model(name: str, cfg: Table3Config, folder: str) -> None:
     """Fit the object's model (one torch thread, so a Ray worker gives the same one) and save it."""
     from actnerf_lite.nerf.training import fit_object
 
-    k = OBJECT_NAMES.index(name)  # seeds follow the object, so one object alone gives its full-table rows
+    seed = int_seed(table3_sequence(cfg.seed, name, "fit"))
     t0 = time.perf_counter()
     with torch_threads(1):
         views = FitObjectConfig.table3()
         run = fit_object(name, view_set=views.view_set, n_views=views.n_views, image_size=views.image_size,
-                         members=views.members, steps=cfg.fit_steps, seed=cfg.seed + k,
+                         members=views.members, steps=cfg.fit_steps, seed=seed,
                          n_validation=views.n_validation, progress=False)
     run.renderer.close()
     tmp = Path(folder) / (MODEL_FILE + ".tmp")
@@ -299,15 +324,16 @@ def _table3_case(name: str, index: int, cfg: Table3Config, folder: str) -> dict:
     from actnerf_lite.objects.views import GroundTruthRenderer
 
     t0 = time.perf_counter()
-    k = OBJECT_NAMES.index(name)
+    case_seed = table3_sequence(cfg.seed, name, "case", index)
+    recovery_seed = int_seed(table3_sequence(cfg.seed, name, "recovery", index))
     with torch_threads(1):
         ensemble = NerfEnsemble.load(Path(folder) / MODEL_FILE)
         if cfg.case_source == "flips":
-            case, flips = real_flip_case(name, cfg.seed + 1000 * k, index, image_size=CAPTURE_INTR.width)
+            case, flips = real_flip_case(name, case_seed, image_size=CAPTURE_INTR.width)
             intr = workcell_intrinsics(CAPTURE_INTR.width)
         else:
             obj = load_object(name)
-            case, flips, intr = post_flip_cases(obj, index + 1, cfg.seed + 1000 * k)[index], 0, CAPTURE_INTR
+            case, flips, intr = post_flip_cases(obj, 1, case_seed)[0], 0, CAPTURE_INTR
             renderer = GroundTruthRenderer(obj, intr)
             try:
                 case.captures = render_captures(renderer, case.T_true, case.T_world_cams)
@@ -318,7 +344,7 @@ def _table3_case(name: str, index: int, cfg: Table3Config, folder: str) -> dict:
             record.update(start_rot_deg=case.error[0], start_trans_mm=1000 * case.error[1], results={})
             for multi in (False, True):
                 rec = reacquire(ensemble, case.captures, intr, case.T_nominal,
-                                replace(cfg.recovery, multi=multi, seed=cfg.seed + index))
+                                replace(cfg.recovery, multi=multi, seed=recovery_seed))
                 rows = {}
                 for row in TABLE_ROWS:
                     T, secs = _row_result(rec, row)
