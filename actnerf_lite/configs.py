@@ -212,7 +212,7 @@ class RecoveryConfig:
     @classmethod
     def loop(cls) -> "RecoveryConfig":
         """The active-learning loop's preset: Powell from the nominal pose and one perturbed start,
-        then the Adam polish. Measured by ``benchmarks/bench_pose_recovery.py`` on 6 post-flip
+        then the Adam polish. Measured by ``benchmarks/timings/bench_pose_recovery.py`` on 6 post-flip
         cases of the Cheez-It box (4 captures, 2 cores at load 1.5-2.5): 1.3 s mean (1.4 s max)
         against 8.7 s for the full protocol, tight 6/6 and loose 6/6 for both."""
         return cls(optimisers=("powell",), n_starts=1, max_evals=fast_or(100, 40), polish_steps=fast_or(30, 20))
@@ -286,7 +286,8 @@ class GSRConfig:
     # 40 feasibility checks, not 8: the best-scored candidates share an approach side, and a box lying on its side
     # is often reachable from its other end only (Cheez-It, side_-y: 8 checks found no plan, 40 one)
     # The flip's pads, 2.5 cm inside the near face. Deeper pads (4 cm) hold the mug on its side better but let G_s
-    # pick slanted closings on the box that slip; offered both depths, G_s picks 2.5 cm (benchmarks/gsr_pad_depth.py).
+    # pick slanted closings on the box that slip; offered both depths, G_s picks 2.5 cm
+    # (benchmarks/ablations/gsr_pad_depth.py).
     grasp: GraspConfig = field(default_factory=lambda: GraspConfig(max_checks=40))
     runs_root: str = "runs"  # ``reproduce gsr``: the run folders under it
     run_missing: bool = True  # False (``--no-run``): measure nothing, tabulate the runs measured so far

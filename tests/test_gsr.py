@@ -240,7 +240,8 @@ def test_pad_depth_benchmark_grasps_at_the_asked_depths(run_folder, tmp_path, mo
 
     from actnerf_lite.perception import grasping
 
-    spec = importlib.util.spec_from_file_location("gsr_pad_depth", REPO / "benchmarks" / "gsr_pad_depth.py")
+    path = REPO / "benchmarks" / "ablations" / "gsr_pad_depth.py"
+    spec = importlib.util.spec_from_file_location("gsr_pad_depth", path)
     bench = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(bench)
     asked, generate = [], grasping.generate_candidates

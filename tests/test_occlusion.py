@@ -91,7 +91,7 @@ def test_captures_behind_the_other_arm_no_longer_lower_validation_psnr(tmp_path)
     """From iteration 2 on, every capture is taken with the other arm between the camera and the
     box. The loop sets those captures aside (the record says so, with the hidden share), fuses none
     of them, and its validation PSNR never falls more than 1 dB below its value before the occluder
-    came (``benchmarks/occlusion_fixture.py`` measures the same at full size, with and without the
+    came (``benchmarks/ablations/occlusion_fixture.py`` measures the same at full size, with and without the
     handling)."""
     occluded = _occluded_run(tmp_path, "occluded")
     aside = [a for r in occluded for a in r.get("set_aside", [])]

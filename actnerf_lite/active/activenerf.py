@@ -18,7 +18,7 @@ error), ``w = 0.01``, ``sigma`` the density with the modelled cube scaled to ``[
 NeRF's synthetic scenes are). ``ActiveNeRFConfig(loss="activenerf")`` trains exactly that.
 
 On a free voxel grid that loss degrades the model, for two reasons (measured by
-``benchmarks/bench_activenerf_loss.py``: 12 views from above, 24^3 voxels, 300 steps: 16.2 dB
+``benchmarks/ablations/bench_activenerf_loss.py``: 12 views from above, 24^3 voxels, 300 steps: 16.2 dB
 exposed PSNR on the Rubik's cube and 16.9 dB on the Cheez-It box, against 20.4 and 22.5 dB for
 the same field trained on the squared error): the gradient of ``0.5 log V`` through the weights
 rewards spreading the density along each ray (a lower ``sum w_i^2`` at the same opacity, so the

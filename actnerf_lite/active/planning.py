@@ -20,7 +20,7 @@
 Local refinement (:func:`refine_pattern`, the default) is a derivative-free compass search on a
 5-DoF look-at parametrisation (azimuth, elevation and distance of the eye, and a 2-D shift of the
 gaze target). :func:`refine_gradient` is the authors' variant (Adam on a 6-DoF pose increment
-through the differentiable renderer); ``benchmarks/bench_planner.py`` measures both, and the
+through the differentiable renderer); ``benchmarks/timings/bench_planner.py`` measures both, and the
 default is the one that lowered the loss more often.
 
 Every :class:`Action` carries best-first fallbacks (``alternatives_obj``) for when the chosen pose

@@ -11,7 +11,7 @@ Measures, in one run (so the figures are comparable under the same load):
   * the training-step time of the channel-stacked ensemble against a loop over single members.
 The machine's load average is recorded with the figures: on a busy 2-core machine everything is
 slower, so compare ratios within one run. The workcell, planner and pose-recovery benchmarks
-are scripts under ``benchmarks/``.
+are scripts under ``benchmarks/timings/``.
 """
 from __future__ import annotations
 

@@ -18,7 +18,7 @@ Settings: :class:`actnerf_lite.configs.GraspConfig`.
 2. **Candidates** (lateral): for each closing direction (``n_angles`` over 180 deg), approach
    side and height, the near face along the approach axis comes from the cloud and the pads sit
    each of ``GraspConfig.pad_depths_m`` inside it: 2.5 cm by default, like the workcell's
-   default grasp (``benchmarks/gsr_pad_depth.py`` measures deeper pads on the grasp success
+   default grasp (``benchmarks/ablations/gsr_pad_depth.py`` measures deeper pads on the grasp success
    rate).
 3. **Measures**: per finger, a +-2 cm patch of parallel rays along the closing line is rendered
    by every member: the contacts (mean surface position of each patch, so the jaws are antipodal

@@ -131,7 +131,7 @@ class ReachMap:
     def maps(self) -> tuple[ReachGrid, dict[str, np.ndarray]]:
         """The map (grid, {arm: bool (R, E, A)}), from the cache or computed once per layout and
         object size (the coarser grid of ``ACTNERF_FAST=1`` takes a fraction of the time;
-        ``benchmarks/bench_workcell.py`` times it)."""
+        ``benchmarks/timings/bench_workcell.py`` times it)."""
         if self._maps is None:
             center = object_rest_position(self.obj, self.layout)
             dr, de, da = WorkcellConfig().reach_steps

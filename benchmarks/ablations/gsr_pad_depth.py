@@ -1,6 +1,6 @@
 """How deep the fingers go: the grasp success rate (paper V-C, Fig. 7) with other pad depths.
 
-    python benchmarks/gsr_pad_depth.py --runs-root RUNS --pad-depths 0.025 0.04 [--objects cheezit mug]
+    python benchmarks/ablations/gsr_pad_depth.py --runs-root RUNS --pad-depths 0.025 0.04 [--objects cheezit mug]
         [--placements 12] [--out DIR]
 
 The grasp generator puts the pad centre 2.5 cm inside the face the hand comes from (the workcell's

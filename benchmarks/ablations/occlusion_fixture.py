@@ -6,7 +6,7 @@ pixels, captures set aside, the collapse guard); the occluder with that handling
 pixel labelled object or background, as the kit did before). Prints the validation PSNR after each
 iteration and what the records say.
 
-    python benchmarks/occlusion_fixture.py [--iterations 6] [--from-iteration 2] [--frac 0.55]
+    python benchmarks/ablations/occlusion_fixture.py [--iterations 6] [--from-iteration 2] [--frac 0.55]
 """
 from __future__ import annotations
 

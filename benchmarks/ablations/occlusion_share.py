@@ -7,9 +7,9 @@ captures set aside as occluded, or by the collapse guard), and prints one row pe
 captures, captures with any unknown pixel, captures in which the robot hides part of the object,
 captures set aside.
 
-    python benchmarks/occlusion_share.py ROOT [ROOT ...]
-    python benchmarks/occlusion_share.py --run-table1-flip-seed 0 --ray OUT   # one seed of Table I's flip runs first
-    python benchmarks/occlusion_share.py --replay results/2026-12-18/runs --seed 0       # re-take recorded views
+    python benchmarks/ablations/occlusion_share.py ROOT [ROOT ...]
+    python benchmarks/ablations/occlusion_share.py --run-table1-flip-seed 0 --ray OUT  # Table I's flip runs, seed 0
+    python benchmarks/ablations/occlusion_share.py --replay results/2026-12-18/runs --seed 0  # re-take recorded views
 
 ``--replay`` needs no captures: it takes the chosen view of every iteration recorded in the
 ``iterations.jsonl`` of a folder's ``*_flip_s<seed>`` runs again in the workcell (the object upright

@@ -1,7 +1,7 @@
 """Which learner makes the tighter surface on the same views: the ensemble (ours, random, furthest,
 FisherRF) or ActiveNeRF's field with and without its mean-density term.
 
-    python benchmarks/bench_learner_fscore.py cheezit mug
+    python benchmarks/ablations/bench_learner_fscore.py cheezit mug
 
 Table I's F-score separates the learners more than the policies: ActiveNeRF's surfaces are more
 precise and less complete than the ensemble's. This takes the views away as a cause: for each
@@ -24,6 +24,7 @@ import actnerf_lite  # noqa: F401  (before torch: passive OpenMP waiting)
 from actnerf_lite.active.activenerf import ActiveNeRF
 from actnerf_lite.cameras import Intrinsics
 from actnerf_lite.configs import ActiveNeRFConfig, LoopConfig
+from actnerf_lite.constants import CAMERA_FOVY_DEG
 from actnerf_lite.nerf.dataset import ViewDataset
 from actnerf_lite.nerf.ensemble import NerfEnsemble
 from actnerf_lite.nerf.metrics import density_mesh, evaluate_psnr, fscore
@@ -43,7 +44,7 @@ def main() -> None:
     print(f"load before {os.getloadavg()[0]:.1f}; {args.views} views, {steps} steps", flush=True)
     for name in args.objects:
         obj = load_object(name)
-        intr = Intrinsics(loop.image_size, loop.image_size, 45.0)
+        intr = Intrinsics(loop.image_size, loop.image_size, CAMERA_FOVY_DEG)
         renderer = GroundTruthRenderer(obj, intr)
         train = renderer.render(training_poses(obj, "sphere", args.views, args.seed))
         validation = renderer.render(validation_poses(obj, loop.n_validation))

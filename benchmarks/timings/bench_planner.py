@@ -1,6 +1,6 @@
 """Benchmark of the next-best-action planner and the grasp check at the loop's real-mode defaults.
 
-    python benchmarks/bench_planner.py [--object cheezit] [--seeds 10] [--grad-seeds 3]
+    python benchmarks/timings/bench_planner.py [--object cheezit] [--seeds 10] [--grad-seeds 3]
 
 Fits an ensemble on top views only (``fit_object(view_set="top")`` at its defaults, cached under
 ~/.cache/actnerf_lite as tensors and arrays), builds the robot state from the MuJoCo workcell (real
@@ -41,6 +41,7 @@ from actnerf_lite.active import planning as pl
 from actnerf_lite.cameras import Intrinsics
 from actnerf_lite.config import fast_or
 from actnerf_lite.configs import PlannerConfig
+from actnerf_lite.constants import CAMERA_FOVY_DEG
 from actnerf_lite.nerf import uncertainty as unc
 from actnerf_lite.progress import track
 
@@ -75,11 +76,11 @@ def fitted_model(name: str, view_set: str = "top", seed: int = 0):
 def scoring_table(ens, r0: float, settings: list[tuple[int, int]], n: int = 48) -> list[dict]:
     """Seconds per pose and Spearman rank correlation against a 48 px / 64-sample reference."""
     P = unc.sphere_poses(n, r0, seed=7)
-    ref = unc.pose_uncertainty(ens, P, Intrinsics(48, 48, 45.0), n_samples=64).scores
+    ref = unc.pose_uncertainty(ens, P, Intrinsics(48, 48, CAMERA_FOVY_DEG), n_samples=64).scores
     rows = []
     for size, ns in settings:
         t0 = time.perf_counter()
-        s = unc.pose_uncertainty(ens, P, Intrinsics(size, size, 45.0), n_samples=ns).scores
+        s = unc.pose_uncertainty(ens, P, Intrinsics(size, size, CAMERA_FOVY_DEG), n_samples=ns).scores
         dt = time.perf_counter() - t0
         rows.append({"image_size": size, "samples": ns, "ms_per_pose": 1000 * dt / n,
                      "spearman_vs_48px": float(spearmanr(s, ref)[0])})
@@ -130,7 +131,7 @@ def main() -> None:
     ap.add_argument("--grad-seeds", type=int, default=fast_or(3, 1))
     ap.add_argument("--threads", type=int, default=None)
     ap.add_argument("--skip-scoring", action="store_true")
-    ap.add_argument("--out", default="benchmarks/results/bench_planner.json")
+    ap.add_argument("--out", default="benchmarks/timings/results/bench_planner.json")
     args = ap.parse_args()
     if args.threads:
         torch.set_num_threads(args.threads)
@@ -147,7 +148,7 @@ def main() -> None:
     flip_pose = grasp.plan.T_world_obj_intended if grasp.plan is not None else None
     base = pl.RobotState.from_workcell(wc, flip_pose=flip_pose)
     cfg = PlannerConfig()
-    intr = Intrinsics(64, 64, 45.0)
+    intr = Intrinsics(64, 64, CAMERA_FOVY_DEG)
 
     scoring = [] if args.skip_scoring else scoring_table(ens, r0, [(12, 24), (16, 32), (20, 32), (24, 32), (32, 64)])
 

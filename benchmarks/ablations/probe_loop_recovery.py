@@ -1,6 +1,6 @@
 """How precise is the loop's pose re-acquisition after a flip, and what limits it?
 
-    python benchmarks/probe_loop_recovery.py RUN_FOLDER [--starts 3] [--out probe_loop_recovery.json]
+    python benchmarks/ablations/probe_loop_recovery.py RUN_FOLDER [--starts 3] [--out probe_loop_recovery.json]
 
 RUN_FOLDER is a finished ``python -m actnerf_lite run`` folder with a flip (it needs the full folder:
 ``before_flip.pt``, ``captures/recovery.jsonl`` and ``episode.npz``). Takes the model as it was at

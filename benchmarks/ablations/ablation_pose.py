@@ -1,7 +1,7 @@
 """What the post-flip pose costs: ours with flip, with and without pose refinement, with the paper's flip rule,
 beside ActiveNeRF.
 
-    python benchmarks/ablation_pose.py [RUNS_ROOT] [--seed 0] [--out ablation_pose.md]
+    python benchmarks/ablations/ablation_pose.py [RUNS_ROOT] [--seed 0] [--out ablation_pose.md]
 
 Reads the finished run folders under RUNS_ROOT (default ``results/2026-12-18/runs``; only ``metrics.json`` and
 ``iterations.jsonl`` are needed) made by::

@@ -1,7 +1,7 @@
 """Benchmark of the workcell (2 CPU cores).
 
-    python benchmarks/bench_workcell.py [--trials 10] [--views 20] [--moves 100] [--max-ik 30]
-                                        [--objects cheezit mug ...] [--out runs/bench_workcell.json]
+    python benchmarks/timings/bench_workcell.py [--trials 10] [--views 20] [--moves 100] [--max-ik 30]
+                                                [--objects cheezit mug ...] [--out runs/bench_workcell.json]
 
 Measures: Move + Capture seconds per view (target <= 0.5 s); reachability query seconds for 300
 candidate poses with the IK-count budget ``--max-ik`` and with the map alone (<= 1 s), and their
@@ -26,8 +26,8 @@ import numpy as np
 from actnerf_lite import geometry as geo
 from actnerf_lite.objects import OBJECT_NAMES
 from actnerf_lite.robot.reach import reachable_share
-from actnerf_lite.robot.trials import flip_trials, move_trials
 from actnerf_lite.robot.scene import ARM_NAMES
+from actnerf_lite.robot.trials import flip_trials, move_trials
 from actnerf_lite.robot.workcell import Workcell
 
 

@@ -1,7 +1,7 @@
 """Benchmark of the flip grasp and pose re-acquisition.
 
-    python benchmarks/bench_pose_recovery.py [--cases 6] [--placements 10] [--objects cheezit rubiks spam]
-                                             [--skip-grasp] [--skip-recovery] [--out bench_pose_recovery.json]
+    python benchmarks/timings/bench_pose_recovery.py [--cases 6] [--placements 10] [--objects cheezit rubiks spam]
+                                                     [--skip-grasp] [--skip-recovery] [--out bench_pose_recovery.json]
 
 1. **Re-acquisition, full protocol vs the loop's preset** (targets: full <= 60 s, loop <= ~10 s):
    ``RecoveryConfig()`` (4 captures at 64 px, Nelder-Mead, COBYLA and Powell each from the nominal

@@ -6,7 +6,7 @@ evaluate), the mean and the largest seconds per iteration and the run's share of
 the total wall time and the load average before and after (the machine is shared: compare
 figures of one run with each other). Writes the table as JSON.
 
-    python benchmarks/bench_loop.py [--object cheezit] [--policy ours] [--no-flip] [--iterations 20]
+    python benchmarks/timings/bench_loop.py [--object cheezit] [--policy ours] [--no-flip] [--iterations 20]
 """
 from __future__ import annotations
 

@@ -1,7 +1,7 @@
 """The figures quoted in actnerf_lite/active/activenerf.py's docstring: ActiveNeRF's loss against the
 kit's "stable" variant and the squared error, and the acquisition's variance floor.
 
-    python benchmarks/bench_activenerf_loss.py rubiks cheezit
+    python benchmarks/ablations/bench_activenerf_loss.py rubiks cheezit
 
 For each object: 12 views from above (32 px), 24^3 voxels, 300 steps, one thread. Prints the
 exposed PSNR of the same field trained on the squared error (a one-member ensemble), on
@@ -23,6 +23,7 @@ from actnerf_lite import geometry as geo
 from actnerf_lite.active.activenerf import ActiveNeRF
 from actnerf_lite.cameras import Intrinsics, rays_from_poses
 from actnerf_lite.configs import ActiveNeRFConfig
+from actnerf_lite.constants import CAMERA_FOVY_DEG
 from actnerf_lite.nerf.dataset import ViewDataset
 from actnerf_lite.nerf.ensemble import FitConfig, NerfEnsemble
 from actnerf_lite.nerf.metrics import evaluate_psnr
@@ -34,7 +35,7 @@ STEPS, RES, SAMPLES = 300, 24, 32
 
 def views(name: str):
     obj = load_object(name)
-    intr = Intrinsics(32, 32, 45.0)
+    intr = Intrinsics(32, 32, CAMERA_FOVY_DEG)
     renderer = GroundTruthRenderer(obj, intr)
     train = renderer.render(training_poses(obj, "top", 12, 0))
     validation = renderer.render(validation_poses(obj, 16))
@@ -46,7 +47,7 @@ def views(name: str):
 
 def reduction_by_ray_kind(model: ActiveNeRF, poses: np.ndarray, floor: float) -> tuple[float, float]:
     """Mean variance reduction per empty and per object ray, with ``V`` floored by ``floor``."""
-    o, d = rays_from_poses(poses, Intrinsics(12, 12, 45.0))
+    o, d = rays_from_poses(poses, Intrinsics(12, 12, CAMERA_FOVY_DEG))
     with torch.no_grad():
         out = model.render_rays(o.reshape(-1, 3), d.reshape(-1, 3), 24, with_weights=True)
     w, b2 = out.weights[0].numpy(), out.beta2[0].numpy()
@@ -74,7 +75,7 @@ def main() -> None:
             model = ActiveNeRF(obj.box_half_size, cfg, device="cpu")
             model.fit(ds, steps=STEPS, progress=False)
             with torch.no_grad():
-                w = model.render(poses, Intrinsics(12, 12, 45.0), 24, with_weights=True).weights.numpy()
+                w = model.render(poses, Intrinsics(12, 12, CAMERA_FOVY_DEG), 24, with_weights=True).weights.numpy()
             raw = reduction_by_ray_kind(model, poses, 1e-9)
             floored = reduction_by_ray_kind(model, poses, model.field.beta_min)
             print(f"{name} {loss}: exposed PSNR {evaluate_psnr(model, validation)['psnr_exposed']:.1f} dB, "

@@ -1,6 +1,6 @@
 """Benchmark of the model-based baselines: ActiveNeRF and FisherRF next to ours, random and furthest.
 
-    python benchmarks/bench_baselines.py [--object cheezit] [--views 25] [--steps 150] [--seeds 3]
+    python benchmarks/ablations/bench_baselines.py [--object cheezit] [--views 25] [--steps 150] [--seeds 3]
 
 Fits the kit's ensemble and the ActiveNeRF learner on the same top-only views (real-mode sizes:
 64 px images, 64^3 voxels), then on each seed times one decision of every policy at its
