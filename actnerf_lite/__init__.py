@@ -7,8 +7,9 @@ Importing the package sets two process-wide defaults, once, before torch or MuJo
 import ``actnerf_lite`` before them); both respect a value the user already set:
 
 * ``OMP_WAIT_POLICY=PASSIVE``: OpenMP threads that spin while waiting made torch's small CPU
-  kernels up to ~7x slower when the two cores are shared with other processes (1.29 s vs 0.20 s
-  per training step at load 5); passive waiting costs nothing on an idle machine.
+  kernels several times slower when the cores are shared with other processes (``python -m
+  actnerf_lite bench`` measures the training step; ``benchmarks/timings/results/README.md`` has the
+  figure); passive waiting costs nothing on an idle machine.
 * ``MUJOCO_GL=egl``: headless offscreen rendering (the command line checks the value).
 """
 import os as _os

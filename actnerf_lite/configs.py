@@ -148,7 +148,7 @@ class PlannerConfig(CandidateConfig):
     refine: str = field(default="pattern", metadata={"choices": REFINEMENTS})  # the local refinement
     refine_iters: int = field(default_factory=lambda: fast_or(6, 2))  # pattern-search iterations
     # from iteration refine_keep_after on, only the refine_keep best candidates go on refining
-    # (3 after 2: 40 % faster decisions, the same chosen loss on 6 of 6 seeds; bench_planner.py)
+    # (3 after 2: faster decisions, the same chosen loss; benchmarks/timings/bench_planner.py measures it)
     refine_keep: int = 3
     refine_keep_after: int = 2
     grad_steps: int = 60  # gradient refinement (the authors' Adam): at most this many steps,
@@ -162,7 +162,8 @@ class GraspConfig:
     authors' code are constants of :mod:`actnerf_lite.perception.grasping`."""
 
     # flip_possible when the best G_s reaches this (1/m): e.g. theta 0.2 with an 8 mm depth
-    # spread. Not calibrated against flip outcomes (every measured best grasp, G_s 75-270, flipped).
+    # spread. Not calibrated against flip outcomes (every best grasp measured flipped, some scored
+    # below it: benchmarks/timings/results/README.md).
     threshold: float = 100.0
     image_size: int = field(default_factory=lambda: fast_or(48, 32))  # px, point-cloud renders
     n_views: int = field(default_factory=lambda: fast_or(12, 8))  # level cameras of the point cloud
@@ -174,8 +175,7 @@ class GraspConfig:
     # picks. The flip's 2.5 cm is the workcell's default grasp (sim.flip.PAD_DEPTH_M).
     pad_depths_m: tuple[float, ...] = (0.025,)
     # torch threads while rendering (None: torch's own choice). One thread no longer pays since
-    # passive OpenMP waiting (one run each, alternating, medians): 0.71 s vs 0.72 s per grasp check
-    # with 2 threads at load 2.9, 5.5 s vs 6.2 s at load 7.
+    # passive OpenMP waiting (benchmarks/timings/bench_planner.py --threads measures it).
     threads: int | None = None
 
 
@@ -199,22 +199,22 @@ class RecoveryConfig:
     n_samples: int = 32  # samples per ray
     model: str = "mean-field"  # "mean-field" (one member) or "ensemble" (mean of the members)
     # torch threads while optimising (None: torch's own choice). The renders are small (512-2048
-    # rays), and one thread still wins a little since passive OpenMP waiting (one run each,
-    # alternating, medians): loop preset 1.38 s vs 1.54 s with 2 threads at load 2.9, 21.8 s vs
-    # 22.9 s at load 7-8 (the old 10x gap came from spinning OpenMP threads).
+    # rays), and one thread still wins a little since passive OpenMP waiting
+    # (benchmarks/timings/bench_pose_recovery.py times the recovery; benchmarks/timings/results/README.md
+    # has one thread against two).
     threads: int | None = 1
     seed: int = 0  # perturbed starts and pixel subsets
     # Recovery.ok when the best loss per image is at most this (SSD per pixel and channel): a check
-    # against gross failures (the captures match no pose of the model), not of precision; recoveries
-    # within the tight bound measured 0.012-0.032 on small fast-mode models
+    # against gross failures (the captures match no pose of the model), not of precision: recoveries
+    # within the tight bound stay well below it (benchmarks/timings/results/README.md)
     max_loss: float = 0.05
 
     @classmethod
     def loop(cls) -> "RecoveryConfig":
         """The active-learning loop's preset: Powell from the nominal pose and one perturbed start,
-        then the Adam polish. Measured by ``benchmarks/timings/bench_pose_recovery.py`` on 6 post-flip
-        cases of the Cheez-It box (4 captures, 2 cores at load 1.5-2.5): 1.3 s mean (1.4 s max)
-        against 8.7 s for the full protocol, tight 6/6 and loose 6/6 for both."""
+        then the Adam polish: several times faster than the full protocol and as often within the
+        bounds on its post-flip cases (``benchmarks/timings/bench_pose_recovery.py`` measures both;
+        ``benchmarks/timings/results/README.md`` has the figures)."""
         return cls(optimisers=("powell",), n_starts=1, max_evals=fast_or(100, 40), polish_steps=fast_or(30, 20))
 
 

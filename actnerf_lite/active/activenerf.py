@@ -17,21 +17,21 @@ loss a Gaussian negative log-likelihood whose minimum over ``V`` is the ray's me
 error), ``w = 0.01``, ``sigma`` the density with the modelled cube scaled to ``[-1, 1]^3`` (as
 NeRF's synthetic scenes are). ``ActiveNeRFConfig(loss="activenerf")`` trains exactly that.
 
-On a free voxel grid that loss degrades the model, for two reasons (measured by
-``benchmarks/ablations/bench_activenerf_loss.py``: 12 views from above, 24^3 voxels, 300 steps: 16.2 dB
-exposed PSNR on the Rubik's cube and 16.9 dB on the Cheez-It box, against 20.4 and 22.5 dB for
-the same field trained on the squared error): the gradient of ``0.5 log V`` through the weights
-rewards spreading the density along each ray (a lower ``sum w_i^2`` at the same opacity, so the
-model turns into fog: 99 % of the sample weights below 0.09), and the ``1 / V`` factor starves
-the colour of the rays the head calls uncertain (the pitfall of Seitzer et al., ICLR 2022). An
-MLP's smoothness, which ActiveNeRF relies on, resists both; a voxel grid does not. The default
-``loss="stable"`` therefore departs in two ways: ``V`` is computed with the weights detached
-(the head estimates the variance of the geometry it is given) and each ray's loss is weighted by
-its detached ``6 V`` (Seitzer et al.'s beta-NLL with their beta = 1; the factor makes the
-colour's gradient the ensemble's squared error summed over the channels). The fixed point is
-unchanged (``V`` = the squared error); the same test gives 20.3 and 22.4 dB. Like the ensemble,
-the learner trains on the segmented views with a black background and, by default, the kit's
-opacity-vs-mask term (:attr:`ActiveNeRFConfig.mask_weight`; 0 leaves ActiveNeRF's loss alone).
+On a free voxel grid that loss degrades the model: a lower exposed PSNR than the same field
+trained on the squared error (``benchmarks/ablations/bench_activenerf_loss.py`` measures it;
+``benchmarks/ablations/results/README.md`` has the figures), for two reasons. The gradient of
+``0.5 log V`` through the weights rewards spreading the density along each ray (a lower
+``sum w_i^2`` at the same opacity, so the model turns into fog: small sample weights throughout), and
+the ``1 / V`` factor starves the colour of the rays the head calls uncertain (the pitfall of
+Seitzer et al., ICLR 2022). An MLP's smoothness, which ActiveNeRF relies on, resists both; a
+voxel grid does not. The default ``loss="stable"`` therefore departs in two ways: ``V`` is
+computed with the weights detached (the head estimates the variance of the geometry it is given)
+and each ray's loss is weighted by its detached ``6 V`` (Seitzer et al.'s beta-NLL with their
+beta = 1; the factor makes the colour's gradient the ensemble's squared error summed over the
+channels). The fixed point is unchanged (``V`` = the squared error); the same test gives about
+the squared error's PSNR. Like the ensemble, the learner trains on the segmented views with a
+black background and, by default, the kit's opacity-vs-mask term
+(:attr:`ActiveNeRFConfig.mask_weight`; 0 leaves ActiveNeRF's loss alone).
 
 The acquisition (:class:`ActiveNeRFPolicy`, ActiveNeRF's posterior variance reduction): adding a
 candidate view's ray ``r`` turns each sample's prior variance ``beta_i^2`` into the posterior
@@ -41,8 +41,8 @@ is taken. One departure: ``V`` is floored by ``beta_min`` (the variance of one o
 the floor). ActiveNeRF's density is a ReLU, exactly 0 in empty space, so empty rays add nothing;
 the kit's softplus density is never 0, and since the reduction does not depend on the scale of
 the weights, a ray through faint empty-space density would count as much as one that hits the
-object (measured on the Cheez-It box above: 0.73 per empty ray against 0.13 per object ray
-without the floor, 0.004 against 0.064 with it).
+object: on the Cheez-It box above an empty ray counts more than an object ray without the floor,
+far less with it (the same benchmark).
 
 The ActNeRF paper's protocol (section V-B) gives ActiveNeRF no grasp-based flip (its partial
 model has no precise surface to grasp): an external manipulator flips the object at a fixed

@@ -20,8 +20,9 @@ from actnerf_lite.active.state import LoopState
 #: views) falls by more than this after training on the iteration's captures ...
 GUARD_DROP_DB = 1.5
 #: ... a PSNR with this ceiling, -10 log10(MSE + 10^(-ceiling/10)): a model reproduces its own views
-#: at 33-37 dB at full size, and new views move that by 3 dB (MSE x 2) without anything going wrong;
-#: a collapse (the object carved away) takes it from the low 20s to the low teens.
+#: far above the ceiling, and new views move that by a few dB without anything going wrong; a collapse
+#: (the object carved away) takes it well below the ceiling (benchmarks/ablations/occlusion_fixture.py
+#: makes one; the figures: benchmarks/ablations/results/README.md).
 GUARD_CEILING_DB = 25.0
 
 

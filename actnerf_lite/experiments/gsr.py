@@ -37,11 +37,8 @@ placements. A record without ``seeding`` was made with the earlier seeds (an off
 per object): it is read back and tabulated as it is, and the table's note says when such records
 sit beside new ones (their placements are not the same).
 
-Measured (real mode, defaults, 12 placements per run on two 20-iteration Cheez-It runs of ours
-with the flip, 2 CPU cores at load 4-6, 563 s in all): 22 of 24 lifted and held (91.7 %; the
-paper: 71 %); the pose estimates were within 1.7 deg / 2 mm of the truth every time; both
-failures are one upright placement whose best-scored grasp closes 20 deg off the box's narrow
-axis (theta 0.54 rad, still under the pruning's 0.7) and slips.
+The measurement at the defaults is ``results/2026-12-18/gsr.md`` (and ``gsr_placements.md``, every
+placement); ``benchmarks/ablations/results/README.md`` keeps an earlier, smaller one.
 """
 from __future__ import annotations
 

@@ -27,11 +27,8 @@ with the missing ones, and the table is built from the files. A folder made befo
 (no ``seeding`` in its ``config.json``: its seeds were offsets of the config's seed) is tabulated as
 it is, and refused where cases are still to make.
 
-Measured at the defaults (``reproduce table3 --ray``: 30 cases per object, 150 in all, 151 flips;
-2 Ray workers on 2 CPU cores, 48 min): Combined multi-image tight 99.3 %, loose 99.3 % (single-image
-96.0 / 99.3; Powell multi 99.3 / 99.3, Nelder-Mead 96.0 / 99.3, COBYLA 76.0 / 92.7, Adam 90.7 / 91.3).
-The mug's flips land a median 10.3 deg / 22 mm off the intended pose, the others within 3.4 deg /
-6 mm; the one miss is a mug flip that landed 47.7 deg / 51 mm off, beyond the recovery's starts.
+The table at the defaults (``reproduce table3 --ray``: 30 cases per object) is
+``results/2026-12-18/table3.md``; its README says how long it took and where the flips landed.
 """
 from __future__ import annotations
 

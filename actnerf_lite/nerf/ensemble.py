@@ -140,7 +140,8 @@ class NerfEnsemble:
         return self.field.half_size
 
     def _new_optimizer(self) -> torch.optim.Adam:
-        # fused: one kernel for the whole table (~7x faster than the per-op update on a CPU)
+        # fused: one kernel for the whole table, much faster than the per-op update on a CPU
+        # (benchmarks/timings/results/README.md)
         return torch.optim.Adam(self.field.parameters(), lr=self.config.lr, eps=1e-12, fused=True)
 
     # ------------------------------------------------------------------ training

@@ -3,7 +3,8 @@
 The default field is a dense voxel grid (density + RGB per member) read by trilinear
 interpolation, chosen by measurement over a hash grid and a positional-encoding MLP (see the
 benchmark and README): it trains to the same PSNR in a fraction of the time on a CPU and renders
-~50x faster than a pure-torch hash grid, which matters when hundreds of candidate views are scored.
+far faster than a pure-torch hash grid (benchmarks/timings/results/README.md), which matters when
+hundreds of candidate views are scored.
 
 All M members share one table of shape (R^3, 4M), channels last: column ``k`` is member ``k``'s
 density logit and columns ``M + 3k .. M + 3k + 2`` its colour logits. One interpolation call then
@@ -57,8 +58,9 @@ def trilinear(table: torch.Tensor, x: torch.Tensor, resolution: int) -> torch.Te
     """Trilinear interpolation of a (R^3, C) table at points ``x`` (P, 3) in ``[-1, 1]^3``.
 
     Corner ``(0, 0, 0)`` sits at -1 and corner ``R - 1`` at +1 (``align_corners=True``). A weighted
-    sum of 8 rows per point (``embedding_bag``): on a CPU this is ~10x faster than ``grid_sample``
-    in 3-D with many channels, forward and backward. Differentiable in ``table`` and ``x``.
+    sum of 8 rows per point (``embedding_bag``): on a CPU this is much faster than ``grid_sample``
+    in 3-D with many channels, forward and backward (benchmarks/timings/results/README.md).
+    Differentiable in ``table`` and ``x``.
     """
     R = resolution
     u = ((x.clamp(-1.0, 1.0) + 1.0) * 0.5 * (R - 1))

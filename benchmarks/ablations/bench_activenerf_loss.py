@@ -1,5 +1,6 @@
-"""The figures quoted in actnerf_lite/active/activenerf.py's docstring: ActiveNeRF's loss against the
-kit's "stable" variant and the squared error, and the acquisition's variance floor.
+"""ActiveNeRF's loss on a voxel grid against the kit's "stable" variant and the squared error, and
+the acquisition's variance floor (why: actnerf_lite/active/activenerf.py's docstring; the figures
+measured: benchmarks/ablations/results/README.md).
 
     python benchmarks/ablations/bench_activenerf_loss.py rubiks cheezit
 
