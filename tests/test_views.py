@@ -9,6 +9,7 @@ from scipy.spatial.transform import Rotation
 from actnerf_lite.cameras import Intrinsics
 from actnerf_lite.geometry import elevation_deg, look_at, make_pose
 from actnerf_lite.objects import add_object_to_spec, configure_flat_lighting, load_object
+from actnerf_lite.objects import render as render_mod
 from actnerf_lite.objects.render import SceneRenderer, add_render_camera
 from actnerf_lite.objects.views import (
     GroundTruthRenderer,
@@ -18,7 +19,6 @@ from actnerf_lite.objects.views import (
     training_poses,
     validation_poses,
 )
-from actnerf_lite.objects import render as render_mod
 
 INTR = Intrinsics(64, 64, 45.0)
 

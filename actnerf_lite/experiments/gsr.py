@@ -109,11 +109,11 @@ class Attempt:
 
 
 def graspable_faces(obj) -> tuple[str, ...]:
-    """The resting faces of ``obj`` (keys of ``sim.workcell.RESTING_FACES``) on which a lateral
+    """The resting faces of ``obj`` (keys of ``robot.placement.RESTING_FACES``) on which a lateral
     grasp can span it: its narrower horizontal extent there is at most the gripper's opening less
     :data:`SPAN_SPARE_M` (the Cheez-It box lying flat is 16 x 21 cm across: not graspable)."""
     from actnerf_lite.constants import MAX_OPENING_M
-    from actnerf_lite.robot.workcell import RESTING_FACES
+    from actnerf_lite.robot.placement import RESTING_FACES
 
     ext = np.asarray(obj.extents, float)
     out = []
@@ -128,7 +128,7 @@ def placements(obj, config: GSRConfig, seed: int | np.random.SeedSequence) -> li
     """``config.n_placements`` seeded placements, cycling through the faces (``config.faces``, or
     :func:`graspable_faces`): a yaw uniform in [0, 360), an offset uniform in a disc of radius
     ``offset_m``, a prior yaw off by up to ``yaw_prior_deg``."""
-    from actnerf_lite.robot.workcell import RESTING_FACES
+    from actnerf_lite.robot.placement import RESTING_FACES
 
     faces = tuple(config.faces) if config.faces else graspable_faces(obj)
     bad = [f for f in faces if f not in RESTING_FACES]
@@ -218,7 +218,7 @@ def estimate_pose(model, captures: list, intr, face: str, prior_yaw_deg: float, 
     across +-``yaw_prior_deg`` about the prior's, screened by the recovery loss (see the module
     docstring)."""
     from actnerf_lite.perception.pose_recovery import PoseLoss, prepare_captures, reacquire
-    from actnerf_lite.robot.workcell import face_rotation
+    from actnerf_lite.robot.placement import face_rotation
 
     rc = config.recovery
     caps = [c[:3] for c in captures]
@@ -250,8 +250,8 @@ def attempt(wc, model, placement: Placement, config: GSRConfig) -> Attempt:
     """Place the object, estimate its pose, grasp, lift and hold it (the module docstring)."""
     from actnerf_lite.perception.grasping import best_grasp
     from actnerf_lite.robot.flip import workcell_check
+    from actnerf_lite.robot.placement import resting_pose
     from actnerf_lite.robot.truth import Truth
-    from actnerf_lite.robot.workcell import resting_pose
 
     t0 = time.perf_counter()
     wc.reset()
