@@ -375,10 +375,12 @@ class LoopConfig:
     min_views_before_flip: int = field(default_factory=lambda: fast_or(9, 0))
     # torch threads (None: torch's choice; sweeps use 1, see actnerf_lite.experiments.sweeps)
     threads: int | None = None
+    # the ensemble's training (its budgets in the loop are initial_steps and steps_per_iteration)
     fit: FitConfig = field(default_factory=FitConfig)
-    planner: PlannerConfig = field(default_factory=PlannerConfig)
-    grasp: GraspConfig = field(default_factory=GraspConfig)
-    recovery: RecoveryConfig = field(default_factory=RecoveryConfig.loop)
+    planner: PlannerConfig = field(default_factory=PlannerConfig)  # the next-best-action search of ours
+    grasp: GraspConfig = field(default_factory=GraspConfig)  # the grasp check before each decision
+    recovery: RecoveryConfig = field(default_factory=RecoveryConfig.loop)  # re-acquiring the pose after a flip
+    activenerf: ActiveNeRFConfig = field(default_factory=ActiveNeRFConfig)  # the learner of policy activenerf
 
     @classmethod
     def from_dict(cls, values: dict) -> "LoopConfig":

@@ -64,7 +64,8 @@ LEARNERS: dict[str, LearnerKind] = {
         lambda cls, cfg, half, seed: cls(half, cfg.members, seed=seed, config=cfg.fit), _ensemble_state),
     "activenerf": LearnerKind(
         "activenerf", "actnerf_lite.active.activenerf:ActiveNeRF",
-        lambda cls, cfg, half, seed: cls(half, seed=seed), lambda state: state.get("kind") == "activenerf"),
+        lambda cls, cfg, half, seed: cls(half, config=cfg.activenerf, seed=seed),
+        lambda state: state.get("kind") == "activenerf"),
 }
 
 
