@@ -172,7 +172,7 @@ class GraspConfig:
     patch_rays: int = 7  # rays per side of a finger patch
     max_checks: int = 8  # feasibility checks (flip plans) before giving up
     # How deep the pad centre sits inside the near face (m); every candidate is tried at each depth and the score
-    # picks. The flip's 2.5 cm is the workcell's default grasp (sim.flip.PAD_DEPTH_M).
+    # picks. The flip's 2.5 cm is the workcell's default grasp (constants.PAD_DEPTH_M).
     pad_depths_m: tuple[float, ...] = (0.025,)
     # torch threads while rendering (None: torch's own choice). One thread no longer pays since
     # passive OpenMP waiting (benchmarks/timings/bench_planner.py --threads measures it).

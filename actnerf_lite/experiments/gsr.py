@@ -65,7 +65,7 @@ from actnerf_lite.seeding import SEEDING, experiment_sequence, int_seed
 #: The failure classes of a placement, in the order they are reported.
 OUTCOMES: tuple[str, ...] = ("ok", "pose", "no grasp", "no plan", "slipped", "dropped", "capture", "other")
 #: Spare opening a resting object must leave the gripper: a face is graspable when its narrower
-#: horizontal extent is at most the Panda's 8 cm opening (``sim.arms.MAX_OPENING_M``) less this,
+#: horizontal extent is at most the Panda's 8 cm opening (``constants.MAX_OPENING_M``) less this,
 #: the bound the flip applies to a grasp too (the mug's 7.8 cm body fits; the grasp generator
 #: keeps 5 mm free on the *model's* width, ``grasping.MAX_WIDTH_M``).
 SPAN_SPARE_M = 0.001

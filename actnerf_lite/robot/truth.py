@@ -2,7 +2,7 @@
 
 The learner must never use this module: it sees only what a real robot would know (camera poses
 from its joints, :attr:`Workcell.believed_object_pose`, images). Keeping every true quantity behind
-:class:`Truth` makes that rule easy to check: ``grep -r "sim.truth"`` lists every reader.
+:class:`Truth` makes that rule easy to check: ``grep -r "robot.truth"`` lists every reader.
 """
 from __future__ import annotations
 
