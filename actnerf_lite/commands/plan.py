@@ -2,7 +2,7 @@
 
 With flips allowed, the flip on offer is the real one: the best grasp of the partial model that the
 workcell's flip planner can execute (:func:`actnerf_lite.perception.grasping.best_grasp` with
-:func:`~actnerf_lite.perception.grasping.workcell_check`), and the planner's Flip branch sees the object at
+:func:`~actnerf_lite.robot.flip.workcell_check`), and the planner's Flip branch sees the object at
 that flip's intended pose.
 """
 from __future__ import annotations
