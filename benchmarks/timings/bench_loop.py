@@ -7,12 +7,21 @@ the total wall time and the load average before and after (the machine is shared
 figures of one run with each other). Writes the table as JSON.
 
     python benchmarks/timings/bench_loop.py [--object cheezit] [--policy ours] [--no-flip] [--iterations 20]
+
+``--compare REF`` times the command-line run (``python -m actnerf_lite run``, same object and
+seed) of REF, a checkout of another commit (``git worktree add /tmp/ref <commit>``), and of this
+tree, one after the other on the same machine (``--repeats`` alternates them), and prints both
+wall times, their ratio, the final PSNRs and the load:
+
+    python benchmarks/timings/bench_loop.py --compare /tmp/ref [--repeats 2] [--seeds 0 1 2]
 """
 from __future__ import annotations
 
 import argparse
 import json
 import os
+import subprocess
+import sys
 import tempfile
 import time
 from dataclasses import replace
@@ -32,7 +41,14 @@ def main() -> None:
     p.add_argument("--iterations", type=int, default=d.iterations)
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--out", default="runs/bench_loop", help="folder for bench_loop.json")
+    p.add_argument("--compare", metavar="REF", default=None,
+                   help="a checkout of another commit: time its run and this tree's, one after the other")
+    p.add_argument("--repeats", type=int, default=1, help="with --compare: alternate REF and this tree this often")
+    p.add_argument("--seeds", type=int, nargs="+", default=None, help="with --compare: the seeds to run")
     args = p.parse_args()
+    if args.compare:
+        compare(Path(args.compare), args)
+        return
     cfg = replace(d, object=args.object, policy=args.policy, flip=args.flip, iterations=args.iterations, seed=args.seed)
     load_before = os.getloadavg()[0]
     t0 = time.perf_counter()
@@ -70,6 +86,63 @@ def main() -> None:
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     (out / "bench_loop.json").write_text(json.dumps(result, indent=2))
+
+
+HERE = Path(__file__).resolve().parents[2]
+
+
+def _timed_run(tree: Path, args: argparse.Namespace, seed: int, out: Path) -> dict:
+    """Run ``python -m actnerf_lite run`` of the checkout ``tree`` into ``out``; wall time, PSNR, load."""
+    cmd = [sys.executable, "-m", "actnerf_lite", "run", "--object", args.object, "--policy", args.policy,
+           "--iterations", str(args.iterations), "--seed", str(seed), "--out", str(out)]
+    if not args.flip:
+        cmd.append("--no-flip")
+    env = {**os.environ, "PYTHONPATH": str(tree), "MUJOCO_GL": os.environ.get("MUJOCO_GL", "egl")}
+    env.pop("ACTNERF_FAST", None)
+    load = os.getloadavg()[0]
+    t0 = time.perf_counter()
+    subprocess.run(cmd, cwd=tree, env=env, check=True, stdout=subprocess.DEVNULL)
+    wall = time.perf_counter() - t0
+    metrics = json.loads((out / "metrics.json").read_text())
+    commit = subprocess.run(["git", "rev-parse", "--short", "HEAD"], cwd=tree, capture_output=True,
+                            text=True).stdout.strip()
+    dirty = subprocess.run(["git", "status", "--porcelain", "--untracked-files=no"], cwd=tree,
+                           capture_output=True, text=True).stdout.strip()
+    return {"tree": str(tree), "commit": commit + ("+changes" if dirty else ""), "seed": seed, "wall_s": wall,
+            "psnr": metrics["psnr"], "fscore": metrics["fscore"], "flips": metrics["flips"],
+            "load_before": load, "load_after": os.getloadavg()[0]}
+
+
+def compare(ref: Path, args: argparse.Namespace) -> None:
+    """Time REF's run and this tree's one after the other; print both, the ratio and the load."""
+    ref = ref.resolve()
+    if not (ref / "actnerf_lite" / "__init__.py").is_file():
+        raise SystemExit(f"{ref} is not a checkout of the kit (no actnerf_lite/__init__.py); make one with "
+                         f"`git worktree add {ref} <commit>`")
+    seeds = args.seeds or [args.seed]
+    rows = []
+    with tempfile.TemporaryDirectory() as tmp:
+        for rep in range(args.repeats):
+            for seed in seeds:
+                for name, tree in (("ref", ref), ("this", HERE)):
+                    row = _timed_run(tree, args, seed, Path(tmp) / f"{name}_{rep}_{seed}")
+                    row["name"] = name
+                    rows.append(row)
+                    print(f"{name:<5} {row['commit']:<16} seed {seed}  {row['wall_s']:7.1f} s  PSNR "
+                          f"{row['psnr']:.2f} dB  F {row['fscore']:.3f}  flips {row['flips']}  load "
+                          f"{row['load_before']:.1f} -> {row['load_after']:.1f}", flush=True)
+    walls = {n: sum(r["wall_s"] for r in rows if r["name"] == n) for n in ("ref", "this")}
+    result = {"object": args.object, "policy": args.policy, "flip": args.flip, "iterations": args.iterations,
+              "runs": rows, "ref_wall_s": walls["ref"], "this_wall_s": walls["this"],
+              "speedup": walls["ref"] / walls["this"]}
+    print(f"REF {walls['ref']:.1f} s, this tree {walls['this']:.1f} s: {result['speedup']:.2f}x faster")
+    for seed in seeds:
+        d = [r["psnr"] for r in rows if r["seed"] == seed and r["name"] == "this"][0] - \
+            [r["psnr"] for r in rows if r["seed"] == seed and r["name"] == "ref"][0]
+        print(f"seed {seed}: PSNR this - REF {d:+.2f} dB")
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    (out / "bench_loop_compare.json").write_text(json.dumps(result, indent=2))
 
 
 if __name__ == "__main__":
