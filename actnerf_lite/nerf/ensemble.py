@@ -183,7 +183,6 @@ class NerfEnsemble:
         if len(pool) == 0:
             raise ValueError("no training ray passes through the object's cube: check the poses")
         cfg = self.config
-        n = len(pool)
         refine = cfg.pose_lr > 0 and bool((pool.group > 0).any())
         if refine:
             self.pose_corrections.ensure(int(pool.group.max()))
@@ -193,45 +192,55 @@ class NerfEnsemble:
         t0 = time.perf_counter()
         bar = progress_report(total=steps, desc="fit", enabled=progress)
         step = 0
-        while True:
-            if steps is not None and step >= steps:
-                break
-            if seconds is not None and time.perf_counter() - t0 >= seconds:
-                break
-            idx = torch.randint(0, n, (min(cfg.batch_rays, n),), device=self.device, generator=self.generator)
-            origins, dirs = pool.origins[idx], pool.dirs[idx]
-            if refine:
-                origins, dirs = self.pose_corrections.apply(origins, dirs, pool.group[idx])
-            out = render_rays(self.field, origins, dirs, self.half_size,
-                              cfg.n_samples, jitter=True, generator=self.generator, with_weights=False)
-            target = pool.rgb[idx]
-            # each member's mean squared error, summed over members (members train independently)
-            loss = ((out.rgb - target[None]) ** 2).sum(-1).mean(-1).sum()
-            if cfg.mask_weight > 0:
-                loss = loss + cfg.mask_weight * ((out.opacity - pool.mask[idx][None]) ** 2).mean(-1).sum()
-            self.optimizer.zero_grad(set_to_none=True)  # backward then hands over its fresh gradient
-            loss.backward()
-            decay = 0.5 ** (self.total_steps / cfg.lr_decay_steps)
-            for group in self.optimizer.param_groups:
-                group["lr"] = cfg.lr * decay
-            self.optimizer.step()
-            if refine:
-                self.pose_corrections.step(cfg.pose_lr * decay)
-            step += 1
-            self.total_steps += 1
-            self.steps_since_carve += 1
-            if self.steps_since_carve >= cfg.warmup_steps and self.total_steps % cfg.occupancy_every == 0:
-                self.field.update_occupancy(allowed=self.carved)
-            losses.append(loss.item() / self.members)
-            bar.update(1)
-            if step % 25 == 0:
-                bar.set_postfix(loss=f"{losses[-1]:.4f}")
-            if callback is not None and step % 50 == 0:
-                callback(step, self)
+        # one gradient buffer for all the steps of this call: a fresh 20 MB tensor every step costs
+        # more than the scatter into it (its pages are faulted in anew each time)
+        self.field.grad_sink = sink = torch.zeros_like(self.field.table)
+        try:
+            while (steps is None or step < steps) and (seconds is None or time.perf_counter() - t0 < seconds):
+                losses.append(self._step(pool, refine, sink))
+                step += 1
+                bar.update(1)
+                if step % 25 == 0:
+                    bar.set_postfix(loss=f"{losses[-1]:.4f}")
+                if callback is not None and step % 50 == 0:
+                    callback(step, self)
+        finally:
+            self.field.grad_sink = None
         bar.close()
         elapsed = time.perf_counter() - t0
         self.total_seconds += elapsed
         return FitReport(step, elapsed, losses[-1] if losses else float("nan"), losses)
+
+    def _step(self, pool, refine: bool, sink: torch.Tensor) -> float:
+        """One optimisation step on a random batch of the pool's rays; the loss per member."""
+        cfg = self.config
+        n = len(pool)
+        idx = torch.randint(0, n, (min(cfg.batch_rays, n),), device=self.device, generator=self.generator)
+        origins, dirs = pool.origins[idx], pool.dirs[idx]
+        if refine:
+            origins, dirs = self.pose_corrections.apply(origins, dirs, pool.group[idx])
+        out = render_rays(self.field, origins, dirs, self.half_size,
+                          cfg.n_samples, jitter=True, generator=self.generator, with_weights=False)
+        target = pool.rgb[idx]
+        # each member's mean squared error, summed over members (members train independently)
+        loss = ((out.rgb - target[None]) ** 2).sum(-1).mean(-1).sum()
+        if cfg.mask_weight > 0:
+            loss = loss + cfg.mask_weight * ((out.opacity - pool.mask[idx][None]) ** 2).mean(-1).sum()
+        loss.backward()  # the table's gradient lands in the sink (the field's grad_sink)
+        decay = 0.5 ** (self.total_steps / cfg.lr_decay_steps)
+        for group in self.optimizer.param_groups:
+            group["lr"] = cfg.lr * decay
+        self.field.table.grad = sink
+        self.optimizer.step()
+        self.field.table.grad = None
+        sink.zero_()
+        if refine:
+            self.pose_corrections.step(cfg.pose_lr * decay)
+        self.total_steps += 1
+        self.steps_since_carve += 1
+        if self.steps_since_carve >= cfg.warmup_steps and self.total_steps % cfg.occupancy_every == 0:
+            self.field.update_occupancy(allowed=self.carved)
+        return loss.item() / self.members
 
     # ------------------------------------------------------------------ rendering
     @torch.no_grad()

@@ -16,8 +16,11 @@ from __future__ import annotations
 
 import math
 
+import numpy as np
 import torch
 import torch.nn.functional as F
+
+from actnerf_lite.nerf import kernels
 
 
 def _corner_offsets(R: int, device: torch.device) -> torch.Tensor:
@@ -29,38 +32,57 @@ def _corner_offsets(R: int, device: torch.device) -> torch.Tensor:
 class _WeightedRows(torch.autograd.Function):
     """``out[p] = sum_k w[p, k] table[idx[p, k]]``, forward by ``embedding_bag``.
 
-    The backward scatters the gradient into the table with one ``index_add_`` per corner, ~3x
-    faster on a CPU than ``embedding_bag``'s own backward (which sorts the indices first), and
-    computes the gradient of the weights (used when points move, e.g. in pose recovery) only when
-    asked for.
+    The backward scatters the gradient into the table by the compiled loop of
+    :mod:`actnerf_lite.nerf.kernels` (or, without it, one ``index_add_`` per corner, which is
+    still ~3x faster on a CPU than ``embedding_bag``'s own backward, which sorts the indices
+    first), and computes the gradient of the weights (used when points move, e.g. in pose
+    recovery) only when asked for. With a ``sink`` (a zeroed tensor shaped like the table) the
+    table's gradient is added into it instead of into a fresh tensor, and none is returned:
+    training reuses one buffer rather than paying for a new 20 MB of zeroed pages every step.
     """
 
     @staticmethod
-    def forward(ctx, table: torch.Tensor, idx: torch.Tensor, w: torch.Tensor) -> torch.Tensor:
+    def forward(ctx, table: torch.Tensor, idx: torch.Tensor, w: torch.Tensor,
+                sink: torch.Tensor | None = None) -> torch.Tensor:
         ctx.save_for_backward(table, idx, w)
+        ctx.sink = sink
         return F.embedding_bag(idx, table, per_sample_weights=w, mode="sum")
 
     @staticmethod
     def backward(ctx, grad: torch.Tensor):
         table, idx, w = ctx.saved_tensors
         grad_table = grad_w = None
-        if ctx.needs_input_grad[0]:
-            grad = grad.contiguous()
-            grad_table = torch.zeros_like(table)
-            for k in range(idx.shape[1]):
-                grad_table.index_add_(0, idx[:, k], grad * w[:, k:k + 1])
-        if ctx.needs_input_grad[2]:
-            grad_w = torch.stack([(F.embedding(idx[:, k], table) * grad).sum(-1) for k in range(idx.shape[1])], 1)
-        return grad_table, None, grad_w
+        grad = grad.contiguous()
+        compiled = kernels.available() and table.device.type == "cpu" and table.dtype == torch.float32
+        want_table, want_w = ctx.needs_input_grad[0], ctx.needs_input_grad[2]
+        out = None
+        if want_table:
+            out = ctx.sink if ctx.sink is not None else torch.zeros_like(table)
+        if compiled:
+            grad_w = torch.empty_like(w) if want_w else w.new_empty(1, 1)
+            kernels.scatter_rows(out.numpy() if want_table else table.new_empty(1, 1).numpy(), idx.numpy(),
+                                 w.detach().contiguous().numpy(), grad.numpy(), table.detach().numpy(),
+                                 grad_w.numpy(), want_table, want_w)
+            grad_w = grad_w if want_w else None
+        else:
+            if want_table:
+                for k in range(idx.shape[1]):
+                    out.index_add_(0, idx[:, k], grad * w[:, k:k + 1])
+            if want_w:
+                grad_w = torch.stack([(F.embedding(idx[:, k], table) * grad).sum(-1) for k in range(idx.shape[1])], 1)
+        grad_table = out if want_table and ctx.sink is None else None
+        return grad_table, None, grad_w, None
 
 
-def trilinear(table: torch.Tensor, x: torch.Tensor, resolution: int) -> torch.Tensor:
+def trilinear(table: torch.Tensor, x: torch.Tensor, resolution: int,
+              grad_sink: torch.Tensor | None = None) -> torch.Tensor:
     """Trilinear interpolation of a (R^3, C) table at points ``x`` (P, 3) in ``[-1, 1]^3``.
 
     Corner ``(0, 0, 0)`` sits at -1 and corner ``R - 1`` at +1 (``align_corners=True``). A weighted
     sum of 8 rows per point (``embedding_bag``): on a CPU this is much faster than ``grid_sample``
     in 3-D with many channels, forward and backward (benchmarks/timings/results/README.md).
-    Differentiable in ``table`` and ``x``.
+    Differentiable in ``table`` and ``x``; with ``grad_sink`` the table's gradient is added into
+    that tensor instead (see :class:`_WeightedRows`).
     """
     R = resolution
     u = ((x.clamp(-1.0, 1.0) + 1.0) * 0.5 * (R - 1))
@@ -74,7 +96,7 @@ def trilinear(table: torch.Tensor, x: torch.Tensor, resolution: int) -> torch.Te
     wy = torch.cat([1 - fy, fy], 1)[:, None, :, None]
     wx = torch.cat([1 - fx, fx], 1)[:, None, None, :]
     w = (wz * wy * wx).reshape(-1, 8)
-    return _WeightedRows.apply(table, idx, w)
+    return _WeightedRows.apply(table, idx, w, grad_sink)
 
 
 class VoxelEnsembleField(torch.nn.Module):
@@ -108,6 +130,8 @@ class VoxelEnsembleField(torch.nn.Module):
         # coarse occupancy (cells of 2 voxels): samples in empty cells are skipped entirely
         self.occ_res = max(resolution // 2, 2)
         self.register_buffer("occupancy", torch.ones(self.occ_res**3, dtype=torch.bool))
+        #: while set (by training), the table's gradient is added into this tensor (trilinear's grad_sink)
+        self.grad_sink: torch.Tensor | None = None
         if seed is None:
             torch.nn.init.zeros_(self.table)
         else:
@@ -168,6 +192,11 @@ class VoxelEnsembleField(torch.nn.Module):
     def occupied(self, pts: torch.Tensor) -> torch.Tensor:
         """Whether each point (P, 3) lies inside the cube and in an occupied cell."""
         Ro = self.occ_res
+        if kernels.available() and pts.device.type == "cpu" and pts.dtype == torch.float32:
+            out = torch.empty(pts.shape[0], dtype=torch.bool)
+            kernels.occupied(pts.detach().contiguous().numpy(), self.occupancy.numpy(), Ro,
+                             np.float32(self.half_size), out.numpy())
+            return out
         c = ((pts / self.half_size + 1.0) * 0.5 * Ro).long().clamp_(0, Ro - 1)
         inside = (pts.abs() <= self.half_size).all(dim=-1)
         return inside & self.occupancy[(c[:, 2] * Ro + c[:, 1]) * Ro + c[:, 0]]
@@ -180,9 +209,10 @@ class VoxelEnsembleField(torch.nn.Module):
         """Densities (P, M) and colours (P, M, 3) at object-frame points (P, 3) inside the cube,
         samples first (what the renderer composites); points outside read the boundary voxels."""
         M = self.members
-        out = trilinear(self.table, pts / self.half_size, self.resolution)  # (P, 4M)
+        out = trilinear(self.table, pts / self.half_size, self.resolution, self.grad_sink)  # (P, 4M)
         density, colour = out.split([M, 3 * M], dim=1)
-        return F.softplus(density) * self.sigma_scale, torch.sigmoid(colour).view(-1, M, 3)
+        # softplus on a strided view runs ~7x slower than on a contiguous copy (torch 2.13, CPU)
+        return F.softplus(density.contiguous()) * self.sigma_scale, torch.sigmoid(colour).view(-1, M, 3)
 
     def forward(self, pts: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         """Densities (M, P) and colours (M, P, 3) at object-frame points (P, 3); empty outside the cube."""

@@ -18,6 +18,8 @@ from typing import Callable
 
 import torch
 
+from actnerf_lite.nerf import kernels
+
 #: A field maps points (P, 3) to density (M, P) and colour (M, P, 3) for M ensemble members.
 Field = Callable[[torch.Tensor], tuple[torch.Tensor, torch.Tensor]]
 
@@ -43,15 +45,37 @@ def sample_bins(
     generator: torch.Generator | None = None,
 ) -> tuple[torch.Tensor, torch.Tensor]:
     """Sample positions ``t`` (R, N) and bin widths ``delta`` (R, N) along each chord."""
-    u = torch.linspace(0.0, 1.0, n_samples + 1, device=t_near.device)
+    return _bins(t_near, t_far, _bin_fractions(t_near.shape[0], n_samples, jitter, generator, t_near.device))
+
+
+def _bin_fractions(n_rays: int, n_samples: int, jitter: bool, generator: torch.Generator | None,
+                   device: torch.device) -> torch.Tensor:
+    """Where each sample sits in its bin, (R, N): uniform draws while training, else the centre."""
+    if jitter:
+        return torch.rand((n_rays, n_samples), device=device, generator=generator)
+    return torch.full((n_rays, n_samples), 0.5, device=device)
+
+
+def _bins(t_near: torch.Tensor, t_far: torch.Tensor, frac: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+    """Positions and widths of the samples at fractions ``frac`` (R, N) of every bin of each chord."""
+    u = torch.linspace(0.0, 1.0, frac.shape[1] + 1, device=t_near.device)
     edges = t_near[:, None] + (t_far - t_near)[:, None] * u[None]
     delta = edges[:, 1:] - edges[:, :-1]
-    if jitter:
-        frac = torch.rand(delta.shape, device=delta.device, generator=generator)
-    else:
-        frac = torch.full_like(delta, 0.5)
-    t = edges[:, :-1] + frac * delta
-    return t, delta
+    return edges[:, :-1] + frac * delta, delta
+
+
+def _kept_bins(t_near: torch.Tensor, t_far: torch.Tensor, frac: torch.Tensor, keep: torch.Tensor,
+               ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+    """What :func:`_bins` gives at the flat sample indices ``keep`` (K,) of the (R, N) grid, by the
+    same elementwise operations (so the same numbers), but computed for those K only: the ray of
+    each, its position and its bin width."""
+    N = frac.shape[1]
+    ray, i = keep // N, keep % N
+    u = torch.linspace(0.0, 1.0, N + 1, device=t_near.device)
+    near, span = t_near[ray], (t_far - t_near)[ray]
+    lo = near + span * u[i]
+    delta = (near + span * u[i + 1]) - lo
+    return ray, lo + frac.reshape(-1)[keep] * delta, delta
 
 
 @dataclass
@@ -88,6 +112,57 @@ def composite(sigma: torch.Tensor, rgb: torch.Tensor, t: torch.Tensor, delta: to
 
 def composite_packed(sigma: torch.Tensor, rgb: torch.Tensor, t: torch.Tensor, delta: torch.Tensor,
                      ray: torch.Tensor, n_rays: int) -> tuple[torch.Tensor, ...]:
+    """Eq. (1)-(2) over only the samples that were evaluated (see :func:`composite_packed_tensors`),
+    by the compiled loop of :mod:`actnerf_lite.nerf.kernels` on a CPU when it is available, else
+    by tensor operations; the two agree to float32 rounding."""
+    if kernels.available() and sigma.device.type == "cpu" and sigma.dtype == torch.float32:
+        counts = torch.bincount(ray, minlength=n_rays)
+        starts = torch.zeros(n_rays + 1, dtype=torch.int64)
+        torch.cumsum(counts, 0, out=starts[1:])
+        return _CompositeLoop.apply(sigma, rgb, t, delta, starts, ray)
+    return composite_packed_tensors(sigma, rgb, t, delta, ray, n_rays)
+
+
+class _CompositeLoop(torch.autograd.Function):
+    """:func:`composite_packed` by the compiled loops (forward and backward)."""
+
+    @staticmethod
+    def forward(ctx, sigma, rgb, t, delta, starts, ray):
+        sigma, rgb, t, delta = (x.detach().contiguous() for x in (sigma, rgb, t, delta))
+        n_rays, M = starts.shape[0] - 1, sigma.shape[1]
+        out_rgb = sigma.new_empty(M, n_rays, 3)
+        depth = sigma.new_empty(M, n_rays)
+        opacity = sigma.new_empty(M, n_rays)
+        weights = sigma.new_empty(sigma.shape)
+        alpha = -torch.expm1(-sigma * delta[:, None])  # vectorised here, not one sample at a time in the loop
+        kernels.composite_forward(alpha.numpy(), rgb.numpy(), t.numpy(), starts.numpy(),
+                                  out_rgb.numpy(), depth.numpy(), opacity.numpy(), weights.numpy())
+        ctx.save_for_backward(alpha, sigma, rgb, t, delta, starts, ray, out_rgb, depth, opacity, weights)
+        ctx.set_materialize_grads(False)  # an output nothing depends on gets None, not zeros
+        return out_rgb, depth, opacity, weights
+
+    @staticmethod
+    def backward(ctx, g_rgb, g_depth, g_opacity, g_weights):
+        alpha, sigma, rgb, t, delta, starts, ray, out_rgb, depth, opacity, weights = ctx.saved_tensors
+        g_rgb = torch.zeros_like(out_rgb) if g_rgb is None else g_rgb.contiguous()
+        g_depth = torch.zeros_like(depth) if g_depth is None else g_depth.contiguous()
+        g_opacity = torch.zeros_like(opacity) if g_opacity is None else g_opacity.contiguous()
+        has_gw = g_weights is not None
+        g_weights = g_weights.contiguous() if has_gw else sigma.new_zeros(1, 1)
+        g_sigma = torch.empty_like(sigma)
+        g_col = torch.empty_like(rgb)
+        g_delta = torch.zeros_like(delta)
+        kernels.composite_backward(alpha.numpy(), sigma.numpy(), rgb.numpy(), t.numpy(), delta.numpy(), starts.numpy(),
+                                   out_rgb.numpy(), depth.numpy(), opacity.numpy(), g_rgb.numpy(), g_depth.numpy(),
+                                   g_opacity.numpy(), g_weights.numpy(), has_gw, g_sigma.numpy(), g_col.numpy(),
+                                   g_delta.numpy())
+        # t moves the depth only: d D / d t_i = w_i
+        g_t = (weights * g_depth.T[ray]).sum(1) if ctx.needs_input_grad[2] else None
+        return g_sigma, g_col, g_t, g_delta, None, None
+
+
+def composite_packed_tensors(sigma: torch.Tensor, rgb: torch.Tensor, t: torch.Tensor, delta: torch.Tensor,
+                             ray: torch.Tensor, n_rays: int) -> tuple[torch.Tensor, ...]:
     """Eq. (1)-(2) over only the samples that were evaluated: K samples, sorted by ray and, within
     a ray, by ``t``; skipped samples have zero density, so leaving them out changes nothing.
 
@@ -133,19 +208,32 @@ def render_rays(
     (M, R, N), when only the images are needed (training and rendering do).
     """
     t_near, t_far, _ = ray_box_intersect(origins, dirs, half_size)
-    t, delta = sample_bins(t_near, t_far, n_samples, jitter, generator)
-    R, N = t.shape
-    pts = (origins[:, None, :] + dirs[:, None, :] * t[..., None]).reshape(-1, 3)
     occupied = getattr(field, "occupied", None)
     if occupied is None:
-        keep = torch.arange(R * N, device=pts.device)
+        t, delta = sample_bins(t_near, t_far, n_samples, jitter, generator)
+        R, N = t.shape
+        keep = torch.arange(R * N, device=t.device)  # every sample
+        pts = (origins[:, None, :] + dirs[:, None, :] * t[..., None]).reshape(-1, 3)
         sigma, rgb = field(pts)
         sigma, rgb = sigma.T, rgb.transpose(0, 1)
+        t_k, delta_k = t.reshape(-1), delta.reshape(-1)
     else:
-        keep = occupied(pts).nonzero()[:, 0]  # row-major: sorted by ray, then by t
-        sigma, rgb = field.query(pts[keep])
-    rgb_out, depth, opacity, w = composite_packed(sigma, rgb, t.reshape(-1)[keep], delta.reshape(-1)[keep],
-                                                  keep // N, R)
+        # Which samples to evaluate is found on the dense (R, N) grid without autograd; when the
+        # rays move under autograd (pose refinement), the kept samples' positions are computed
+        # again, differentiably and by the same operations (so the same numbers), for those K only
+        frac = _bin_fractions(origins.shape[0], n_samples, jitter, generator, origins.device)
+        with torch.no_grad():
+            t, delta = _bins(t_near.detach(), t_far.detach(), frac)
+            R, N = t.shape
+            dense = (origins.detach()[:, None, :] + dirs.detach()[:, None, :] * t[..., None]).reshape(-1, 3)
+            keep = occupied(dense).nonzero()[:, 0]  # row-major: sorted by ray, then by t
+        if torch.is_grad_enabled() and (origins.requires_grad or dirs.requires_grad):
+            ray, t_k, delta_k = _kept_bins(t_near, t_far, frac, keep)
+            pts = origins[ray] + dirs[ray] * t_k[:, None]
+        else:
+            t_k, delta_k, pts = t.reshape(-1)[keep], delta.reshape(-1)[keep], dense[keep]
+        sigma, rgb = field.query(pts)
+    rgb_out, depth, opacity, w = composite_packed(sigma, rgb, t_k, delta_k, keep // N, R)
     weights = w.new_zeros(R * N, w.shape[1]).index_copy(0, keep, w).T.reshape(-1, R, N) if with_weights \
         else w.new_zeros(0)
     return RayOutputs(rgb=rgb_out, depth=depth, opacity=opacity, weights=weights, t=t)
