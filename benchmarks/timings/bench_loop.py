@@ -45,6 +45,9 @@ def main() -> None:
                    help="a checkout of another commit: time its run and this tree's, one after the other")
     p.add_argument("--repeats", type=int, default=1, help="with --compare: alternate REF and this tree this often")
     p.add_argument("--seeds", type=int, nargs="+", default=None, help="with --compare: the seeds to run")
+    p.add_argument("--no-warmup", dest="warmup", action="store_false",
+                   help="with --compare: skip the untimed start-only run of each tree that fills the caches "
+                        "(reach maps, compiled loops) first")
     args = p.parse_args()
     if args.compare:
         compare(Path(args.compare), args)
@@ -91,10 +94,11 @@ def main() -> None:
 HERE = Path(__file__).resolve().parents[2]
 
 
-def _timed_run(tree: Path, args: argparse.Namespace, seed: int, out: Path) -> dict:
+def _timed_run(tree: Path, args: argparse.Namespace, seed: int, out: Path, iterations: int | None = None) -> dict:
     """Run ``python -m actnerf_lite run`` of the checkout ``tree`` into ``out``; wall time, PSNR, load."""
+    iterations = args.iterations if iterations is None else iterations
     cmd = [sys.executable, "-m", "actnerf_lite", "run", "--object", args.object, "--policy", args.policy,
-           "--iterations", str(args.iterations), "--seed", str(seed), "--out", str(out)]
+           "--iterations", str(iterations), "--seed", str(seed), "--out", str(out)]
     if not args.flip:
         cmd.append("--no-flip")
     env = {**os.environ, "PYTHONPATH": str(tree), "MUJOCO_GL": os.environ.get("MUJOCO_GL", "egl")}
@@ -122,6 +126,9 @@ def compare(ref: Path, args: argparse.Namespace) -> None:
     seeds = args.seeds or [args.seed]
     rows = []
     with tempfile.TemporaryDirectory() as tmp:
+        if args.warmup:  # the first run on a machine computes and caches the reach map: keep it out of the times
+            for name, tree in (("ref", ref), ("this", HERE)):
+                _timed_run(tree, args, seeds[0], Path(tmp) / f"warmup_{name}", iterations=0)
         for rep in range(args.repeats):
             for seed in seeds:
                 for name, tree in (("ref", ref), ("this", HERE)):
