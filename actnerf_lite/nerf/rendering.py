@@ -72,7 +72,9 @@ def _kept_bins(t_near: torch.Tensor, t_far: torch.Tensor, frac: torch.Tensor, ke
     N = frac.shape[1]
     ray, i = keep // N, keep % N
     u = torch.linspace(0.0, 1.0, N + 1, device=t_near.device)
-    near, span = t_near[ray], (t_far - t_near)[ray]
+    # index_select, not t_near[ray]: its backward adds each ray's K samples in a fixed order, where
+    # advanced indexing's (index_put_ with accumulate) adds them from several threads in any order
+    near, span = torch.index_select(t_near, 0, ray), torch.index_select(t_far - t_near, 0, ray)
     lo = near + span * u[i]
     delta = (near + span * u[i + 1]) - lo
     return ray, lo + frac.reshape(-1)[keep] * delta, delta
@@ -229,7 +231,7 @@ def render_rays(
             keep = occupied(dense).nonzero()[:, 0]  # row-major: sorted by ray, then by t
         if torch.is_grad_enabled() and (origins.requires_grad or dirs.requires_grad):
             ray, t_k, delta_k = _kept_bins(t_near, t_far, frac, keep)
-            pts = origins[ray] + dirs[ray] * t_k[:, None]
+            pts = torch.index_select(origins, 0, ray) + torch.index_select(dirs, 0, ray) * t_k[:, None]
         else:
             t_k, delta_k, pts = t.reshape(-1)[keep], delta.reshape(-1)[keep], dense[keep]
         sigma, rgb = field.query(pts)
