@@ -19,9 +19,10 @@ from __future__ import annotations
 
 import json
 import math
-from dataclasses import replace
+import re
+from dataclasses import dataclass, replace
 from pathlib import Path
-from typing import Sequence
+from typing import Callable, Sequence
 
 import numpy as np
 
@@ -101,7 +102,13 @@ def run_metrics(cfg: LoopConfig, root: Path) -> dict | None:
     ``fscore10`` = F-score x 10 and NaN for a metric an earlier run did not measure."""
     from actnerf_lite.active.loop import default_run_dir
 
-    folder = RunFolder(default_run_dir(cfg, root))
+    return folder_metrics(default_run_dir(cfg, root))
+
+
+def folder_metrics(path: str | Path) -> dict | None:
+    """A finished run folder's metrics.json (None while it is not finished), with ``fscore10`` =
+    F-score x 10 and NaN for a metric an earlier run did not measure (:func:`run_metrics` by path)."""
+    folder = RunFolder(path)
     if not folder.finished:
         return None
     m = json.loads(folder.metrics_path.read_text())
@@ -175,6 +182,18 @@ def _paper_value(paper: dict | None, obj: str, k: int, objects: Sequence[str] = 
             return math.nan
         return float(np.mean([paper[o][k] for o in objects]))
     return float(paper[obj][k]) if obj in paper else math.nan
+
+
+def paper_value(section: str, row: str, metric: str = "psnr", obj: str = "total", objects: Sequence[str] = (),
+                by: str = "policy") -> float:
+    """The paper's value of a row (a policy, or a measure with ``by="measure"``) in one section: an
+    object's, or its total over ``objects`` (its own total where they are all five); NaN where the
+    paper has no such row (FisherRF, the kit's rows) or metric (:data:`_PAPER_INDEX`)."""
+    paper = PAPER_TABLE1 if by == "policy" else PAPER_TABLE2
+    key = row if by == "policy" else _PAPER_MEASURE.get(row, row)
+    if metric not in _PAPER_INDEX:
+        return math.nan
+    return _paper_value(paper.get(section, {}).get(key), obj, _PAPER_INDEX[metric], objects)
 
 
 def _paper(paper: dict | None, obj: str, k: int, objects: Sequence[str] = ()) -> str:
@@ -565,16 +584,250 @@ def save_figures(name: str, per_section: dict[str, list[LoopConfig]], root: Path
 def table1(objects: Sequence[str] | None = None, config: SweepConfig | None = None, out_dir: str | Path = "results",
            **kw) -> dict:
     """Table I: every policy with and without grasping, 20 iterations (see the module docstring)."""
-    return reproduce("table1", ("iterations_noflip", "iterations_flip"), objects, config, out_dir, **kw)
+    return reproduce("table1", LOOP_TABLES["table1"][0], objects, config, out_dir, **kw)
 
 
 def budget(objects: Sequence[str] | None = None, config: SweepConfig | None = None, out_dir: str | Path = "results",
            **kw) -> dict:
     """The cost-budget rows of Table I: budget 2 without flip, 3 with."""
-    return reproduce("budget", ("budget_noflip", "budget_flip"), objects, config, out_dir, **kw)
+    return reproduce("budget", LOOP_TABLES["budget"][0], objects, config, out_dir, **kw)
 
 
 def table2(objects: Sequence[str] | None = None, config: SweepConfig | None = None, out_dir: str | Path = "results",
            **kw) -> dict:
     """Table II: ours with each uncertainty measure, without grasping (20 iterations, budget 2)."""
-    return reproduce("table2", ("iterations_noflip", "budget_noflip"), objects, config, out_dir, by="measure", **kw)
+    return reproduce("table2", LOOP_TABLES["table2"][0], objects, config, out_dir, by="measure", **kw)
+
+
+# ---------------------------------------------------------------------------------- reading a results set
+#: The checked-in results sets: ``results/`` of the checkout the kit is installed from.
+RESULTS_ROOT = Path(__file__).resolve().parents[2] / "results"
+#: The loop tables a results set can hold: name -> (sections, what the rows are: "policy" or "measure").
+LOOP_TABLES: dict[str, tuple[tuple[str, ...], str]] = {
+    "table1": (("iterations_noflip", "iterations_flip"), "policy"),
+    "budget": (("budget_noflip", "budget_flip"), "policy"),
+    "table2": (("iterations_noflip", "budget_noflip"), "measure"),
+}
+
+
+@dataclass(frozen=True)
+class ResultsSet:
+    """One dated measurement set as ``results/README.md`` lists it: its folder (the set's own
+    ``reproduce --out``), its name there (``2026-12-18``, ``archive/2026-12-15``), its status and what
+    it holds as that list says, the protocol it was measured under (:data:`~actnerf_lite.configs.PROTOCOLS`;
+    None where its README names none) and the archived sets, newest first, that a table or row it
+    lacks is read from (:func:`first_of`)."""
+
+    path: Path
+    name: str
+    status: str
+    holds: str
+    protocol: str | None
+    fallbacks: tuple["ResultsSet", ...] = ()
+
+    @property
+    def runs(self) -> Path:
+        """Its run folders' root (``<set>/runs``)."""
+        return self.path / "runs"
+
+    @property
+    def label(self) -> str:
+        """``2026-12-18, kit protocol`` (``archive/2026-12-15, superseded (...)`` for a set without one)."""
+        return f"{self.name}, {self.protocol} protocol" if self.protocol else f"{self.name}, {self.status}"
+
+
+#: A set's row of the list in ``results/README.md``: ``| [name/](name/README.md) | status | what it holds |``.
+_SET_ROW = re.compile(r"^\|\s*\[[^\]]*\]\(([^)]+?)/README\.md\)\s*\|([^|]*)\|([^|]*)\|\s*$")
+#: A ``reproduce`` command line of a set's README that names its protocol.
+_PROTOCOL_FLAG = re.compile(r"actnerf_lite reproduce \w+[^\n]*?--protocol (\w+)")
+
+
+def set_protocol(path: str | Path) -> str | None:
+    """The protocol a set's ``README.md`` names in its ``reproduce`` commands (``--protocol kit``),
+    None where they name none (a set made before the protocols, or a README that leaves it out)."""
+    readme = Path(path) / "README.md"
+    found = set(_PROTOCOL_FLAG.findall(readme.read_text())) if readme.exists() else set()
+    if len(found) > 1:
+        raise ValueError(f"{readme} names several protocols: {', '.join(sorted(found))}")
+    return found.pop() if found else None
+
+
+def results_sets(root: str | Path = RESULTS_ROOT) -> list[ResultsSet]:
+    """The sets ``<root>/README.md`` lists, in its order (no fallbacks: :func:`results_set` adds them)."""
+    root = Path(root)
+    out = []
+    for line in (root / "README.md").read_text().splitlines():
+        m = _SET_ROW.match(line)
+        if m:
+            name = m.group(1).strip().rstrip("/")
+            out.append(ResultsSet(root / name, name, m.group(2).strip().strip("*").strip(), m.group(3).strip(),
+                                  set_protocol(root / name)))
+    return out
+
+
+def results_set(name: str | None = None, protocol: str | None = None, root: str | Path = RESULTS_ROOT) -> ResultsSet:
+    """A results set to read: ``name`` (``2026-12-18`` or ``archive/2026-12-15``), else the newest one
+    ``<root>/README.md`` lists as current; under ``protocol``, else the one its README names (an error
+    where neither says). Its fallbacks are the archived sets older than it, newest first."""
+    from actnerf_lite.configs import PROTOCOLS
+
+    sets = results_sets(root)
+    if name is None:
+        current = [s for s in sets if s.status.startswith("current")]
+        if not current:
+            raise ValueError(f"{Path(root) / 'README.md'} lists no set as current: name one")
+        chosen = max(current, key=lambda s: Path(s.name).name)
+    else:
+        chosen = next((s for s in sets if name in (s.name, Path(s.name).name)), None)
+        if chosen is None:
+            raise ValueError(f"{Path(root) / 'README.md'} lists no set {name!r}: it lists "
+                             + ", ".join(s.name for s in sets))
+    protocol = protocol or chosen.protocol
+    if protocol not in PROTOCOLS:
+        raise ValueError(f"{chosen.path / 'README.md'} names no protocol its runs were made under "
+                         f"({protocol!r}): say which, results_set({chosen.name!r}, protocol=...), one of "
+                         + ", ".join(PROTOCOLS))
+    older = [s for s in sets if s.name.startswith("archive/") and Path(s.name).name < Path(chosen.name).name]
+    return replace(chosen, protocol=protocol, fallbacks=tuple(sorted(older, key=lambda s: Path(s.name).name,
+                                                                      reverse=True)))
+
+
+def first_of(rs: ResultsSet, read: Callable[[ResultsSet], dict]) -> dict:
+    """``{key: (set, value)}``: each key's value from the first of ``rs`` and its fallbacks whose
+    ``read(set)`` has it, so a table or a row the set lacks is read from an archived set, which the
+    pair names."""
+    out: dict = {}
+    for s in (rs, *rs.fallbacks):
+        for key, value in read(s).items():
+            out.setdefault(key, (s, value))
+    return out
+
+
+def read_table_csv(path: str | Path) -> list[dict[str, str]]:
+    """A table's CSV as rows of strings (none where the file is missing)."""
+    import csv
+
+    path = Path(path)
+    if not path.exists():
+        return []
+    with path.open(newline="") as fh:
+        return list(csv.DictReader(fh))
+
+
+def markdown_table(path: str | Path, heading: str) -> list[dict[str, str]]:
+    """The first Markdown table under the heading that starts with ``heading`` in a file (a README's
+    table that has no CSV), as rows of strings keyed by its header; none where there is no such table."""
+    path = Path(path)
+    lines = path.read_text().splitlines() if path.exists() else []
+    start = next((i for i, line in enumerate(lines) if line.lstrip("#").strip().startswith(heading)
+                  and line.startswith("#")), None)
+    if start is None:
+        return []
+    table = []
+    for line in lines[start + 1:]:
+        if line.startswith("#"):
+            break
+        if line.startswith("|"):
+            table.append([c.strip() for c in line.strip().strip("|").split("|")])
+        elif table:
+            break
+    if len(table) < 3:
+        return []
+    return [dict(zip(table[0], cells)) for cells in table[2:]]
+
+
+def measured_run_dir(root: str | Path, protocol: str = "kit", **settings) -> Path:
+    """The run folder under ``root`` of ``LoopConfig`` under ``protocol`` with ``settings`` (e.g.
+    ``object="mug", refine_pose=False``), named as the real mode names it: a results set is measured
+    in it, and the fast mode's defaults would name some folders otherwise."""
+    return _real_mode(lambda: _run_dir(replace(with_protocol(LoopConfig(), protocol), **settings), root))
+
+
+def measured_run_dirs(rs: ResultsSet, section: str, rows: Sequence[str], objects: Sequence[str],
+                      seeds: Sequence[int], by: str = "policy") -> dict[tuple[str, str, int], Path]:
+    """``{(row, object, seed): run folder}`` of one section of a set's sweep (:func:`section_configs`
+    under ``rs.protocol``), named as the real mode names them (:func:`measured_run_dir`)."""
+
+    def make():
+        cfgs = section_configs(section, objects, rows, seeds, LoopConfig(), by, rs.protocol)
+        return {(row, c.object, c.seed): _run_dir(c, rs.runs)
+                for c, row in zip(cfgs, _row_per_config(section, objects, rows, seeds))}
+
+    return _real_mode(make)
+
+
+def _run_dir(cfg: LoopConfig, root: str | Path) -> Path:
+    from actnerf_lite.active.loop import default_run_dir
+
+    return default_run_dir(cfg, root)
+
+
+def _real_mode(make: Callable):
+    """``make()`` with the real mode's defaults (the help texts' helper)."""
+    from actnerf_lite.cli_flags import _made
+
+    return _made(make, fast=False)
+
+
+def set_seeds(rs: ResultsSet) -> tuple[int, ...]:
+    """The loop seeds of a set's run folders (from their names)."""
+    from actnerf_lite.experiments.gsr import run_seed
+
+    seeds = {run_seed(p.name) for p in rs.runs.iterdir()} if rs.runs.is_dir() else set()
+    return tuple(sorted(s for s in seeds if s is not None))
+
+
+@dataclass(frozen=True)
+class LoopRow:
+    """One row of a loop table as a set measured it: its objects, ``summary`` ``{object or "total":
+    {metric: (mean, sd, n)}}`` and, where it is read from run folders, ``folders`` ``{(object, seed):
+    folder}`` and ``values`` ``{metric: {(object, seed): value}}`` (the pairs of a paired difference,
+    :func:`~actnerf_lite.experiments.stats.paired_difference`); both None where it is read from a CSV."""
+
+    objects: tuple[str, ...]
+    summary: dict
+    folders: dict | None = None
+    values: dict | None = None
+
+
+def read_loop_csv(path: str | Path) -> dict[tuple[str, str], dict]:
+    """``{(section, row): {object or "total": {metric: (mean, sd, n)}}}`` of a loop table's long-form
+    CSV, as it was tabulated (every version of the CSV has these columns)."""
+    out: dict[tuple[str, str], dict] = {}
+    for r in read_table_csv(path):
+        cell = (float(r["mean"]), float(r["sd"]) if r["sd"] not in ("", "nan") else math.nan, int(float(r["n"])))
+        out.setdefault((r["section"], r["row"]), {}).setdefault(r["object"], {})[r["metric"]] = cell
+    return out
+
+
+def loop_rows(rs: ResultsSet, name: str) -> dict[tuple[str, str], LoopRow]:
+    """The rows of the loop table ``name`` (:data:`LOOP_TABLES`) that set ``rs`` measured, by
+    ``(section, row)``: the rows and objects of its ``<name>.csv`` (a set without one did not make the
+    table: none), each read from its run folders where it has them (with today's statistics,
+    :func:`summarise`), else from the CSV as it was tabulated; a row without a finished run is left out."""
+    sections, by = LOOP_TABLES[name]
+    tabulated = read_loop_csv(rs.path / f"{name}.csv")
+    objects = tuple(dict.fromkeys(o for cells in tabulated.values() for o in cells if o != "total"))
+    out: dict[tuple[str, str], LoopRow] = {}
+    if rs.protocol is not None and rs.runs.is_dir():
+        seeds = set_seeds(rs)
+        for section in sections:
+            rows = [r for s, r in tabulated if s == section]
+            folders = measured_run_dirs(rs, section, rows, objects, seeds, by)
+            cells: dict[tuple[str, str], list[dict]] = {}
+            for (row, obj, seed), folder in folders.items():
+                m = folder_metrics(folder)
+                if m is not None:
+                    cells.setdefault((row, obj), []).append({**m, "_seed": seed})
+            summary = summarise(cells, rows, objects)
+            for row in rows:
+                if summary[row]["total"]["runs"]:
+                    mine = {(o, s): f for (r, o, s), f in folders.items() if r == row and (row, o) in cells
+                            and any(m["_seed"] == s for m in cells[(row, o)])}
+                    values = {k: pair_values(cells, row, objects, k) for k in METRICS}
+                    out[(section, row)] = LoopRow(objects, summary[row], mine, values)
+        return out
+    for (section, row), summary in tabulated.items():
+        if section in sections and any(summary.get(o, {}).get("psnr", (0, 0, 0))[2] for o in objects):
+            out[(section, row)] = LoopRow(objects, summary)
+    return out
