@@ -429,21 +429,41 @@ class ActiveLearningLoop:
 
 
 # ---------------------------------------------------------------------------------- helpers
+def _finite(value) -> bool:
+    return value is not None and bool(np.isfinite(value))
+
+
 def describe(rec: dict, total: int) -> str:
-    """One line about a finished iteration (what ``run`` prints per iteration)."""
+    """One line about a finished iteration (what ``run`` prints per iteration): the action and
+    arm; for a policy that scores views (ours), the chosen view's normalised uncertainty ``U`` and
+    loss ``L = lambda Gamma - U`` (eq. 6-8; a baseline has neither, and none is printed); the
+    cumulative cost; the grasp check's best score ``G_s`` (eq. 9) against its threshold, marked
+    while the flip waits for views; the flip's outcome; the PSNR at evaluation iterations."""
     k = rec["iteration"]
     head = f"it {k:2d}/{total}"
     if rec.get("kind") == "start":
         body = f"start: {rec['views']} views"
     else:
         kind = rec.get("kind", "?")
-        body = (f"{kind:4s} {rec.get('arm', ''):5s} U {rec.get('U', float('nan')):6.3f} "
-                f"cost {rec.get('cumulative_cost', 0.0):5.2f}")
+        body = f"{kind:4s} {rec.get('arm', ''):5s}"
+        if _finite(rec.get("U")):
+            body += f" U {rec['U']:6.3f}"
+        if _finite(rec.get("L")):
+            body += f" L {rec['L']:6.3f}"
+        body += f" cost {rec.get('cumulative_cost', 0.0):5.2f}"
+        if "grasp" in rec:
+            g = rec["grasp"]
+            if _finite(g.get("score")):
+                body += f"  G_s {g['score']:4.0f} {'>=' if g.get('flip_possible') else '< '} {g['threshold']:.0f}"
+                if g.get("waiting_for_views"):
+                    body += " (too few views to flip)"
+            else:
+                body += "  G_s -"
         if "flip" in rec:
             f = rec["flip"]
             body += f"  flip {'ok' if f.get('ok') else 'FAILED'}"
             if "true_rot_err_deg" in f:
-                body += f" (pose error {f['true_rot_err_deg']:.1f} deg / {1000 * f['true_pos_err_m']:.0f} mm)"
+                body += f" (pose error {f['true_rot_err_deg']:.2f} deg / {1000 * f['true_pos_err_m']:.1f} mm)"
             if "pose_action" in f:
                 body += f" [{f['pose_action']}]"
     if rec.get("set_aside"):
