@@ -264,6 +264,9 @@ def test_a_folder_that_holds_a_run_with_other_settings_is_refused_and_kept(tmp_p
     before = (tmp_path / "r" / "config.json").read_text()
     with pytest.raises(ValueError, match="iterations 2 there, 3 asked.*move it away"):
         ensure_run(tiny(iterations=3), tmp_path / "r")
+    threads = tiny().threads
+    with pytest.raises(ValueError, match="threads"):  # another count sums in another order
+        ensure_run(tiny(threads=2 if threads != 2 else 1), tmp_path / "r")
     assert (tmp_path / "r" / "config.json").read_text() == before
 
 

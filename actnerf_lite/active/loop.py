@@ -502,10 +502,11 @@ def run(config: LoopConfig | None = None, out: str | Path | None = None, resume:
 
 
 def inert_settings(cfg: LoopConfig) -> set[str]:
-    """The settings that cannot change this run's records: the torch threads (a sweep's one thread
-    gives the same numbers as any), the flip's settings in a run without a flip, ActiveNeRF's in a
-    run of another policy. Two protocols' runs without a flip are thus the same run."""
-    inert = {"threads"}
+    """The settings that cannot change this run's records: the flip's settings in a run without a
+    flip, ActiveNeRF's in a run of another policy. Two protocols' runs without a flip are thus the
+    same run. The torch threads are not among them: another count sums floats in another order, so
+    a run is continued only with the count it was started with."""
+    inert: set[str] = set()
     if not cfg.flip:
         inert |= {"refine_pose", "min_views_before_flip", "reacquire_pose"}
     if cfg.policy != "activenerf":
