@@ -42,6 +42,17 @@ def test_run_and_fit_take_a_size_and_an_up_axis():
             parser.parse_args([command, "--up-axis", "x"])
 
 
+def test_run_takes_every_mask_source_the_loop_knows():
+    from actnerf_lite.cli_flags import config_from_args
+    from actnerf_lite.configs import LoopConfig
+
+    parser = build_parser()
+    for masks in ("classical", "sim", "none"):  # none: the whole captures train (Fig. 6 without S)
+        assert config_from_args(parser.parse_args(["run", "--masks", masks]), LoopConfig).masks == masks
+    with pytest.raises(SystemExit):
+        parser.parse_args(["run", "--masks", "grounded-sam"])
+
+
 class Stop(ValueError):
     """Raised by the stand-ins below once they have seen what the command passes on."""
 

@@ -21,8 +21,9 @@ FLAGS: dict[str, dict] = {
     "up_axis": {"choices": ["z", "y"],
                 "help": "the mesh file's up direction; y (the usual export) is turned z-up"},
     "policy": {"choices": POLICY_NAMES, "help": "how the next view is chosen"},
-    "masks": {"choices": ["classical", "sim"],
-              "help": "segment captures with the classical segmenter or take the simulator's ids"},
+    "masks": {"choices": ["classical", "sim", "none"],
+              "help": "segment captures with the classical segmenter, take the simulator's ids, or train on the "
+                      "whole captures (none: Fig. 6's 'without S')"},
     "planner.measure": {"option_strings": ["--measure", "--planner.measure"],
                         "choices": [m for m in MEASURES if m != "depth"],
                         "help": "uncertainty measure of the 'ours' policy (Table II)"},
