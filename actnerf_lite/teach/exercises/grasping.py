@@ -7,7 +7,19 @@ from typing import Callable
 
 import numpy as np
 
-from actnerf_lite.teach.exercises._common import CheckFailed, Exercise, answer_scalar, call, close, passed
+from actnerf_lite.teach.exercises._common import (
+    CheckFailed,
+    Exercise,
+    Step,
+    answer_scalar,
+    call,
+    check_steps,
+    close,
+    first_wrong_step,
+    passed,
+    size_factors,
+    wrong_step,
+)
 
 
 class _PatchModel:
@@ -54,6 +66,41 @@ def _ref_grasp_quality(depth, opacity, theta):
     return cand.u_d, float(grasp_score(theta, cand.u_d))
 
 
+def _quality_steps() -> list[Step]:
+    """Two-member patches (the 98 rays of two 7 x 7 finger patches) whose U_d is plain to see, then G_s."""
+    R = 98
+    two_mm = np.stack([np.full(R, 0.2), np.full(R, 0.202)])  # every ray: the members 2 mm apart, U_d = 1 mm
+    hit = np.ones((2, R))
+    miss, miss_op = two_mm.copy(), hit.copy()
+    miss[1, :10], miss_op[:, :10] = 0.3, 0.0  # 10 rays that no member hits, 10 cm apart
+    third = np.arange(R) % 3
+    mixed = np.stack([np.full(R, 0.2), np.choose(third, [0.2, 0.21, 0.2]), np.choose(third, [0.206, 0.2, 0.203])])
+    mixed_op = np.stack([np.choose(third, [1.0, 0.6, 0.5]), np.choose(third, [0.3, 0.6, 0.5]),
+                         np.choose(third, [0.3, 0.0, 0.5])])
+    u_mixed = _ref_grasp_quality(mixed, mixed_op, 0.3)[0]
+    cases = [
+        ("two members 2 mm apart on every ray, every ray hit (opacity 1)", "U_d = the square root of the mean, over "
+         "the hit rays, of the members' depth variance: 1 mm here", (two_mm, hit, 0.3), 0),
+        ("the same, but 10 rays that no member hits (opacity 0) have depths 10 cm apart", "that only hit rays count",
+         (miss, miss_op, 0.3), 0),
+        ("three members, every ray hit, with member opacities 1, 0.6 and 0.8 and depths 0, 2 and 6 mm beyond 20 cm",
+         "that U_d uses the plain variance over the members, whatever their opacities (the opacity only decides "
+         "which rays hit)", (np.stack([np.full(R, 0.2), np.full(R, 0.202), np.full(R, 0.206)]),
+                             np.stack([np.full(R, 1.0), np.full(R, 0.6), np.full(R, 0.8)]), 0.3), 0),
+        ("three members; a third of the rays each with member opacities [1, 0.3, 0.3] (mean 0.53), [0.6, 0.6, 0] "
+         "(mean 0.4) and [0.5, 0.5, 0.5] (mean 0.5)", f"the hit test: the members' MEAN opacity above 0.5 (only the "
+         f"first third hits, U_d = {u_mixed * 1000:.3g} mm)", (mixed, mixed_op, 0.3), 0),
+        ("U_d = 1 mm and theta = 0.3 rad", "G_s = (1 - theta) / U_d with theta in radians and U_d in metres (700)",
+         (two_mm, hit, 0.3), 1),
+    ]
+    factors = {"a factor of 1000: millimetres where metres belong": 1000.0,
+               "a factor of 1/1000: metres where millimetres belong": 1e-3}
+    show = (lambda u: f"{float(u) * 1000:.4g} mm", lambda g: f"{float(g):.4g} /m")
+    return [Step(case, tests, args, _ref_grasp_quality(*args)[k], ("your U_d", "your G_s")[k],
+                 pick=lambda out, k=k: out[k], factors={**factors, **size_factors(M=len(args[0]))}, describe=show[k])
+            for case, tests, args, k in cases]
+
+
 def check_grasp_quality(answer: Callable) -> None:
     """``answer(depth (M, R), opacity (M, R), theta) -> (U_d, G_s)`` of eq. (9)."""
     from actnerf_lite.perception.grasping import _U_D_FLOOR_M
@@ -87,7 +134,9 @@ def check_grasp_quality(answer: Callable) -> None:
                     (var[hit].mean(), "U_d is a depth spread in metres: take the square root of the mean variance")):
                 if close(u, wrong, rtol=1e-6, atol=1e-12):
                     raise CheckFailed(f"{name}: {msg}")
-            raise CheckFailed(f"{name}: expected U_d = {u_ref * 1000:.4f} mm, got {u * 1000:.4f} mm")
+            cause = first_wrong_step(answer, _quality_steps())
+            raise CheckFailed(f"{name}: expected U_d = {u_ref * 1000:.4f} mm, got {u * 1000:.4f} mm"
+                              + (f". {cause}" if cause else ""))
         if not close(g, g_ref, rtol=1e-6):
             if u_ref < _U_D_FLOOR_M:
                 raise CheckFailed(f"{name}: here every member agrees (U_d = {u_ref:.2g} m): floor U_d at "
@@ -97,8 +146,12 @@ def check_grasp_quality(answer: Callable) -> None:
             if close(g, (1 - np.radians(theta)) / u_ref, rtol=1e-6) or close(g, (1 - np.degrees(theta)) / u_ref,
                                                                              rtol=1e-6):
                 raise CheckFailed(f"{name}: theta is already in radians")
-            raise CheckFailed(f"{name}: expected G_s = (1 - theta) / U_d = {g_ref:.2f}, got {g:.2f}")
-    passed(name, "U_d matches grasping.measure_patches and G_s grasping.grasp_score on 4 seeded patches")
+            cause = first_wrong_step(answer, _quality_steps())
+            raise CheckFailed(f"{name}: expected G_s = (1 - theta) / U_d = {g_ref:.2f}, got {g:.2f}"
+                              + (f". {cause}" if cause else ""))
+    n = check_steps(name, answer, _quality_steps())
+    passed(name, f"U_d matches grasping.measure_patches and G_s grasping.grasp_score on 4 seeded patches and on {n} "
+           "simpler ones")
 
 
 PRUNE_RULES = ("height", "opacity", "angle", "width", "kept")
@@ -127,6 +180,35 @@ def _ref_prune_reason(theta, opacity, width, height_offset, height):
     return pruned[0][1].split(":")[0] if pruned else "kept"
 
 
+def _prune_steps() -> list[Step]:
+    """A grasp that passes every rule, then one that fails each rule alone, well past its limit,
+    then one just inside each limit."""
+    from actnerf_lite.perception.grasping import HEIGHT_TOL_FRAC, MAX_THETA_RAD, MAX_WIDTH_M, MIN_OPACITY, MIN_WIDTH_M
+
+    good = dict(theta=0.2, opacity=0.9, width=0.04, height_offset=0.0, height=0.2)
+    changes = [("every rule passes", "that a good grasp is 'kept'", {}),
+               ("only the height fails (3 cm off an object 20 cm tall)", f"the height rule alone (|offset| at most "
+                f"{HEIGHT_TOL_FRAC} x the object's height, either side)", dict(height_offset=-0.03)),
+               ("only the opacity fails (O = 0.2)", f"the opacity rule alone (O at least {MIN_OPACITY})",
+                dict(opacity=0.2)),
+               ("only the angle fails (theta = 1.2 rad)", f"the angle rule alone (theta at most {MAX_THETA_RAD} rad; "
+                "theta is in radians)", dict(theta=1.2)),
+               ("only the width fails (9 cm)", f"the width rule alone (below {MAX_WIDTH_M * 100:.1f} cm: the jaws "
+                "open 8 cm, less a 5 mm margin)", dict(width=0.09)),
+               ("only the width fails (5 mm)", f"the width rule alone (above {MIN_WIDTH_M * 100:.0f} cm: closer "
+                "contacts mean no object between the jaws)", dict(width=0.005)),
+               ("every value just inside its limit (offset 1.8 cm of 2 cm, O 0.42, theta 0.68 rad, width 7.4 cm)",
+                "the direction of each comparison (every limit allows these)",
+                dict(height_offset=0.018, opacity=MIN_OPACITY + 0.02, theta=MAX_THETA_RAD - 0.02,
+                     width=MAX_WIDTH_M - 0.001))]
+    steps = []
+    for case, tests, change in changes:
+        c = {**good, **change}
+        args = (c["theta"], c["opacity"], c["width"], c["height_offset"], c["height"])
+        steps.append(Step(case, tests, args, _ref_prune_reason(*args), "your rule", pick=str))
+    return steps
+
+
 def check_prune_reason(answer: Callable) -> None:
     """``answer(theta, opacity, width, height_offset, height) -> str``: "height", "opacity",
     "angle", "width" (the first rule that fails) or "kept"."""
@@ -144,6 +226,10 @@ def check_prune_reason(answer: Callable) -> None:
                     f"{c['height'] * 100:.1f} cm tall")
             if got not in PRUNE_RULES:
                 raise CheckFailed(f"{name}: return one of {PRUNE_RULES}, got {got!r}")
+            steps = _prune_steps()
+            found = wrong_step(answer, steps)
+            if found and found[0] in steps[:6]:  # a rule wrong on its own: its cause comes before any order
+                raise CheckFailed(f"{name}: for {what}: expected '{expected}', got '{got}'. {found[1]}")
             fails = {"height": abs(c["height_offset"]) > HEIGHT_TOL_FRAC * c["height"],
                      "opacity": c["opacity"] < MIN_OPACITY, "angle": c["theta"] > MAX_THETA_RAD,
                      "width": not MIN_WIDTH_M < c["width"] < MAX_WIDTH_M}
@@ -160,16 +246,18 @@ def check_prune_reason(answer: Callable) -> None:
                 raise CheckFailed(f"{name}: for {what}: expected '{expected}', got '{got}'; the height rule allows "
                                   f"{HEIGHT_TOL_FRAC} x the object's height either side of the reference height")
             raise CheckFailed(f"{name}: for {what}: expected '{expected}', got '{got}' (limits: O >= {MIN_OPACITY}, "
-                              f"theta <= {MAX_THETA_RAD} rad)")
-    passed(name, "the same rule as grasping.prune on 120 seeded candidates")
+                              f"theta <= {MAX_THETA_RAD} rad)" + (f". {found[1]}" if found else ""))
+    n = check_steps(name, answer, _prune_steps())
+    passed(name, f"the same rule as grasping.prune on 120 seeded candidates and on {n} simpler ones")
 
 
 #: This notebook's exercises, in the order of the notebook (indexed in :data:`actnerf_lite.teach.exercises.EXERCISES`).
 EXERCISES: tuple[Exercise, ...] = (
     Exercise("grasp_quality", "05", "U_d and G_s of eq. (9)",
-             "hit rays: mean opacity over members > 0.5; U_d = sqrt(mean of the members' depth variance there)",
+             "read eq. (9) and the exercise: which rays count as hits, and is U_d a variance or a spread?",
              check_grasp_quality, _ref_grasp_quality),
     Exercise("prune_reason", "05", "the pruning rules",
-             "test height, opacity, angle, width in that order; return the first that fails, else 'kept'",
+             "see the table of rules at the top of this notebook: in which order are they tried, and which side of "
+             "each limit keeps a grasp?",
              check_prune_reason, _ref_prune_reason),
 )

@@ -7,7 +7,17 @@ from typing import Callable
 
 import numpy as np
 
-from actnerf_lite.teach.exercises._common import CheckFailed, Exercise, answer_scalar, call, close, passed
+from actnerf_lite.teach.exercises._common import (
+    CheckFailed,
+    Exercise,
+    Step,
+    answer_scalar,
+    call,
+    check_steps,
+    close,
+    first_wrong_step,
+    passed,
+)
 
 #: The view game of :func:`check_choose_view`: seeds, initial views, picks, candidates per pick,
 #: and how much (degrees of mean gap) a rule must beat random by.
@@ -68,12 +78,15 @@ def check_choose_view(answer: Callable) -> None:
     name = "choose_view"
     yours, picks = zip(*(_view_game(answer, name, s) for s in range(VIEW_GAME_SEEDS)))
     rand = [_view_game(_random_view, name, s)[0] for s in range(VIEW_GAME_SEEDS)]
-    kit = [_view_game(_ref_choose_view, name, s)[0] for s in range(VIEW_GAME_SEEDS)]
-    gain, kit_gain = float(np.mean(rand) - np.mean(yours)), float(np.mean(rand) - np.mean(kit))
-    summary = (f"mean gap over {VIEW_GAME_SEEDS} seeded games: yours {np.mean(yours):.1f} deg, random "
-               f"{np.mean(rand):.1f} deg, the kit's furthest rule {np.mean(kit):.1f} deg")
+    kit, kit_picks = zip(*(_view_game(_ref_choose_view, name, s) for s in range(VIEW_GAME_SEEDS)))
+    gain = float(np.mean(rand) - np.mean(yours))
+    # every comparison below is made on the numbers as printed (one decimal), so that it is true of them
+    g_yours, g_rand, g_kit = (round(float(np.mean(x)), 1) for x in (yours, rand, kit))
+    summary = (f"mean gap over {VIEW_GAME_SEEDS} seeded games: yours {g_yours:.1f} deg, random {g_rand:.1f} deg, "
+               f"the kit's furthest rule {g_kit:.1f} deg")
     if gain >= VIEW_GAME_MARGIN_DEG:
-        passed(name, f"beats random by {gain:.1f} deg, the kit's furthest rule by {kit_gain:.1f} deg; {summary}")
+        passed(name, f"yours leaves {g_rand - g_yours:.1f} deg less than random and {_versus_kit(g_yours, g_kit)}; "
+               f"{summary}")
         return
     flat = [p for game in picks for p in game]
     for reduce, what in ((np.mean, "smallest mean angle to the seen views"),
@@ -83,12 +96,43 @@ def check_choose_view(answer: Callable) -> None:
             raise CheckFailed(f"{name}: you picked the NEAREST view (the {what}): a view next to the ones you "
                               "have teaches little. Pick the candidate FURTHEST from the views already seen "
                               f"({summary})")
+    picks_note = _picks_note(flat, [p for game in kit_picks for p in game])
     if gain <= 0:
         raise CheckFailed(f"{name}: your rule is no better than random (its gain: {gain:+.1f} deg; {summary}). "
                           "The candidates come in random order, so index 0 or a random index IS the random rule: "
-                          "look at the angles between the candidates and the views already seen")
+                          f"look at the angles between the candidates and the views already seen. {picks_note}")
     raise CheckFailed(f"{name}: your rule beats random by only {gain:.1f} deg (it must by {VIEW_GAME_MARGIN_DEG:.0f} "
-                      f"deg, a random rule's luck is about 1 deg here; {summary})")
+                      f"deg, a random rule's luck is about 1 deg here; {summary}). {picks_note}")
+
+
+def _versus_kit(yours: float, kit: float) -> str:
+    """How a mean gap compares with the kit's rule's (both rounded as printed; lower is better)."""
+    if yours == kit:
+        return "matches the kit's furthest rule"
+    if yours < kit:
+        return f"{kit - yours:.1f} deg less than the kit's furthest rule: yours beats it"
+    return f"{yours - kit:.1f} deg more than the kit's furthest rule"
+
+
+def _picks_note(yours: list[tuple[np.ndarray, np.ndarray, int]], kit: list[tuple[np.ndarray, np.ndarray, int]]) -> str:
+    """The answer's picks beside the kit's: the same index, an index that could only be of the seen
+    views, and how far each rule's picks are from their nearest seen view."""
+    from actnerf_lite.geometry import angle_between_deg
+
+    def gap(picks: list[tuple[np.ndarray, np.ndarray, int]]) -> float:
+        return float(np.mean([angle_between_deg(c[i][None], s).min() for s, c, i in picks]))
+
+    index = [i for _, _, i in yours]
+    if len(set(index)) == 1:
+        return (f"Your rule returns index {index[0]} every time: it does not look at the candidates (their order "
+                "is random, so any fixed index is the random rule)")
+    if all(i < len(s) for s, _, i in yours):
+        return ("Every index you return is below the number of views seen so far (5 to 9): is it an index into "
+                "seen_dirs, from a reduction over the wrong axis? Return a row of candidate_dirs")
+    same = np.mean([i == j for (_, _, i), (_, _, j) in zip(yours, kit)])
+    return (f"Your picks are on average {gap(yours):.1f} deg from their nearest seen view, the kit's rule's "
+            f"{gap(kit):.1f} deg, the first candidate's {gap([(s, c, 0) for s, c, _ in yours]):.1f} deg; "
+            f"{100 * same:.0f} % of your picks are the kit's rule's")
 
 
 def _ref_steps_within_budget(move_costs, flips, alpha_3, budget):
@@ -152,6 +196,25 @@ def _budget_cases() -> list[tuple[np.ndarray, np.ndarray, float, float]]:
     return cases
 
 
+def _budget_steps() -> list[Step]:
+    """Short plans: within the budget, with a flip, one that stops, one whose first action does not fit."""
+    def plan(moves: list[float], flips: list[bool], budget: float):
+        return np.array(moves), np.array(flips), 1.0, budget
+
+    cases = [
+        ("three moves of 0.1, no flip, budget 10", "the cost of a plan well within the budget: the sum of its moves",
+         plan([0.1, 0.1, 0.1], [False] * 3, 10.0)),
+        ("moves 0.1, 0.2 (a flip), 0.1 with alpha_3 = 1, budget 10", "a flip's Gamma: alpha_3 plus its move",
+         plan([0.1, 0.2, 0.1], [False, True, False], 10.0)),
+        ("four moves of 0.5, budget 1.2", "the stop: 0.5 + 0.5 = 1.0 fits, a third would reach 1.5 > 1.2, so 2 "
+         "actions and 1.0", plan([0.5] * 4, [False] * 4, 1.2)),
+        ("a first move of 2, budget 1", "that even the first action is checked: none is taken, nothing is spent",
+         plan([2.0, 0.1], [False, False], 1.0)),
+    ]
+    return [Step(case, tests, args, np.array(_ref_steps_within_budget(*args), float), "your (n_done, cumulative)",
+                 pick=lambda out: np.array([float(out[0]), float(out[1])])) for case, tests, args in cases]
+
+
 def check_steps_within_budget(answer: Callable) -> None:
     """``answer(move_costs (K,), flips (K,) bool, alpha_3, budget) -> (n_done, cumulative)``: how many
     planned actions a budgeted run takes, and the Gamma it spends (paper V-C, eq. 8)."""
@@ -173,22 +236,26 @@ def check_steps_within_budget(answer: Callable) -> None:
                 raise CheckFailed(f"{name}: {message} ({plan}: expected {n_ref} actions and {spent_ref:.4f}, "
                                   f"got {n:g} and {spent:.4f})")
         if n == n_ref:
+            cause = first_wrong_step(answer, _budget_steps())
             raise CheckFailed(f"{name}: the right number of actions ({n_ref}) but cumulative {spent:.4f}, expected "
-                              f"{spent_ref:.4f}: add the Gamma of each action taken, none of the others ({plan})")
+                              f"{spent_ref:.4f}: add the Gamma of each action taken, none of the others ({plan})"
+                              + (f". {cause}" if cause else ""))
+        off = f": n_done is off by {n - n_ref:+g}" if abs(n - n_ref) == 1 else ""
+        cause = first_wrong_step(answer, _budget_steps())
         raise CheckFailed(f"{name}: expected {n_ref} actions and a cumulative Gamma of {spent_ref:.4f}, got {n:g} "
-                          f"and {spent:.4f} ({plan})")
-    passed(name, "the loop's budget rule (planning.within_budget) on 6 seeded plans, an exact landing and a "
-           "flip included")
+                          f"and {spent:.4f} ({plan}){off}" + (f". {cause}" if cause else ""))
+    k = check_steps(name, answer, _budget_steps())
+    passed(name, f"the loop's budget rule (planning.within_budget) on 6 seeded plans, an exact landing and a "
+           f"flip included, and on {k} short ones")
 
 
 #: This notebook's exercises, in the order of the notebook (indexed in :data:`actnerf_lite.teach.exercises.EXERCISES`).
 EXERCISES: tuple[Exercise, ...] = (
     Exercise("choose_view", "08", "a view-selection rule that beats random",
-             "angles between each candidate and the seen views (np.arccos of dot products); return the index "
-             "of the candidate furthest from them (e.g. the largest mean angle)",
+             "which candidate teaches the model most: one near the views already seen, or one far from them?",
              check_choose_view, _ref_choose_view),
     Exercise("steps_within_budget", "08", "the cost budget (eq. 8, paper V-C)",
-             "for each action: gamma = its move, plus alpha_3 for a flip; stop BEFORE it when spent + gamma > budget; "
-             "return (actions taken, spent)",
+             "re-read the exercise and paper V-C: what does a flip cost, and is the budget checked before or after "
+             "an action?",
              check_steps_within_budget, _ref_steps_within_budget),
 )

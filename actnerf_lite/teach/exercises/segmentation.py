@@ -8,7 +8,19 @@ from typing import Callable
 import numpy as np
 
 from actnerf_lite.constants import TABLE_TOP_Z
-from actnerf_lite.teach.exercises._common import CheckFailed, Exercise, answer_array, answer_scalar, call, close, passed
+from actnerf_lite.teach.exercises._common import (
+    CheckFailed,
+    Exercise,
+    Step,
+    answer_array,
+    answer_scalar,
+    call,
+    check_steps,
+    close,
+    first_wrong_step,
+    passed,
+    size_factors,
+)
 
 
 def _table_scene(seed: int) -> tuple[np.ndarray, np.ndarray]:
@@ -42,6 +54,41 @@ def _ref_table_plane(points):
     return plane.normal, plane.offset
 
 
+def _plane_steps() -> list[Step]:
+    """Simpler point sets: a flat table alone, a tilted one, then the box on the tilted one; compared
+    as the check compares (within 0.2 deg and 1 mm at the table's centre)."""
+    from scipy.spatial.transform import Rotation
+
+    rng = np.random.default_rng(7)
+    r, phi = 0.25 * np.sqrt(rng.random(600)), rng.uniform(0, 2 * np.pi, 600)
+    disc = np.stack([r * np.cos(phi), r * np.sin(phi), np.zeros(600)], 1)
+    top = np.array([0.0, 0.0, TABLE_TOP_Z])
+    tilt = Rotation.from_rotvec(np.radians(4.0) * np.array([0.6, 0.8, 0.0]))
+    box = np.stack([rng.uniform(-0.03, 0.03, 250), rng.uniform(-0.08, 0.08, 250), np.full(250, 0.21)], 1)
+    side = np.stack([np.full(250, 0.03), rng.uniform(-0.08, 0.08, 250), rng.uniform(0.0, 0.21, 250)], 1)
+    cases = [("a flat table at z = TABLE_TOP_Z with nothing on it, no noise", "the plane through points that all lie "
+              "on it: the normal (0, 0, 1) and the offset d = -n . p0", disc + top),
+             ("a table tilted 4 deg with nothing on it, no noise", "the normal of a tilted plane (a cross product of "
+              "two in-plane vectors, or the smallest singular vector), turned up, with its offset",
+              tilt.apply(disc) + top),
+             ("the tilted table with a box's top on it, no noise", "that RANSAC keeps the plane with the MOST points "
+              "within the tolerance (the table, not the box's top)", tilt.apply(np.vstack([disc, box])) + top),
+             ("the tilted table with a box's side rising from it, no noise", "the inlier tolerance: only points "
+              "within a few mm of the plane are the table's (the side's lowest points are close to it, but not on it)",
+              tilt.apply(np.vstack([disc, side])) + top)]
+
+    def plane(out):
+        n, d = np.asarray(out[0], float).reshape(3), float(np.asarray(out[1], float).reshape(()))
+        return np.append(n, d)
+
+    def ok(got, exp):
+        angle = np.degrees(np.arccos(np.clip(got[:3] @ exp[:3] / max(np.linalg.norm(got[:3]), 1e-12), -1, 1)))
+        return angle <= 0.2 and abs((got[:3] @ top + got[3]) - (exp[:3] @ top + exp[3])) <= 0.001
+
+    return [Step(case, tests, (pts,), np.append(*_ref_table_plane(pts)), "your plane (n_x, n_y, n_z, d)",
+                 pick=plane, ok=ok) for case, tests, pts in cases]
+
+
 def check_table_plane(answer: Callable) -> None:
     """``answer(points (N, 3)) -> (normal (3,), offset)``: the table plane ``n . p + d = 0``, n up."""
     name = "table_plane"
@@ -68,21 +115,25 @@ def check_table_plane(answer: Callable) -> None:
                                   "fit to ALL the points, and the box's points pull it over. Find the table "
                                   "first (RANSAC: the 3-point plane with the most points within the tolerance), "
                                   "then fit only its inliers")
+            cause = first_wrong_step(answer, _plane_steps())
             raise CheckFailed(f"{name}: your normal is {angle:.2f} deg from the kit's (true tilt of the table: "
-                              f"{np.degrees(np.arccos(true_n[2])):.1f} deg); most points are on the table")
+                              f"{np.degrees(np.arccos(true_n[2])):.1f} deg); most points are on the table"
+                              + (f". {cause}" if cause else ""))
         h_ref, h = float(n_ref @ centre + d_ref), float(n @ centre + d)
         if abs(h - h_ref) > 0.001:
             if abs(d + d_ref) < 0.001:
                 raise CheckFailed(f"{name}: the offset has the wrong sign: the plane is n . p + d = 0, so "
                                   "d = -n . p0 for a point p0 on the table")
+            cause = first_wrong_step(answer, _plane_steps())
             raise CheckFailed(f"{name}: your plane passes {100 * abs(h - h_ref):.1f} cm from the kit's at the "
-                              f"table centre (offset {d:.4f}, the kit's {d_ref:.4f})")
+                              f"table centre (offset {d:.4f}, the kit's {d_ref:.4f})" + (f". {cause}" if cause else ""))
         if angle > 0.2:
             raise CheckFailed(f"{name}: your normal is {angle:.2f} deg from the kit's: after RANSAC, refine the "
                               "plane by least squares on its inliers (the 3-point plane carries the noise of "
                               "its 3 points)")
-    passed(name, "the plane matches segmentation.fit_table_plane within 0.2 deg and 1 mm on 2 seeded "
-           "tables with a box on them")
+    n = check_steps(name, answer, _plane_steps())
+    passed(name, f"the plane matches segmentation.fit_table_plane within 0.2 deg and 1 mm on 2 seeded tables with a "
+           f"box on them and on {n} simpler point sets")
 
 
 def _mask_pairs(seed: int) -> list[tuple[np.ndarray, np.ndarray]]:
@@ -104,6 +155,20 @@ def _ref_mask_iou(a, b):
     from actnerf_lite.perception.segmentation import mask_iou
 
     return mask_iou(a, b)
+
+
+def _iou_steps() -> list[Step]:
+    """Small masks whose IoU is plain to see."""
+    def m(*rows: str) -> np.ndarray:
+        return np.array([[c == "#" for c in row] for row in rows])
+
+    cases = [("two identical masks", "that masks that agree score 1", m("##..", "##.."), m("##..", "##..")),
+             ("two disjoint masks", "that masks that share no pixel score 0", m("##..", "...."), m("....", "..##")),
+             ("a = ##.., b = .##. (one row)", "|A n B| / |A u B| = 1 / 3 on a tiny case", m("##.."), m(".##.")),
+             ("a 2 x 2 block inside a 4 x 4 block", "|A n B| / |A u B| = 4 / 16 when one mask holds the other",
+              m("....", ".##.", ".##.", "...."), m("####", "####", "####", "####"))]
+    return [Step(case, tests, (a, b), _ref_mask_iou(a, b), "your IoU", factors=size_factors(pixels=a.size))
+            for case, tests, a, b in cases]
 
 
 def check_mask_iou(answer: Callable) -> None:
@@ -129,16 +194,31 @@ def check_mask_iou(answer: Callable) -> None:
                                 "(pixel accuracy): the IoU ignores pixels outside both masks")):
                 if close(got, wrong, rtol=1e-9):
                     raise CheckFailed(f"{name}: {msg}")
-            raise CheckFailed(f"{name}: expected {expected:.4f}, got {got:.4f} (|A n B| = {inter}, |A u B| = {union})")
-    passed(name, "matches segmentation.mask_iou on 10 seeded mask pairs, empty ones included")
+            implied = [(inter / got if got else np.inf, "union"), (got * union, "intersection")]
+            counts = {"|A| + |B|, which counts the overlap twice (|A u B| = |A| + |B| - |A n B|)": a.sum() + b.sum(),
+                      "|A| + |B| - |A n B|": union, "|A n B|": inter,
+                      "|A| + |B| - 2 |A n B| (the pixels in exactly one mask)": union - inter,
+                      "the pixels in neither mask": a.size - union, "all the pixels": a.size}
+            said = []
+            for value, what in implied:
+                match = next((k for k, v in counts.items() if np.isfinite(value) and abs(value - v) < 1e-6), None)
+                if match and not (what == "union" and match.startswith("|A| + |B| - |A n B|")) and \
+                        not (what == "intersection" and match == "|A n B|"):
+                    said.append(f"your {what} is {value:g} = {match}")
+            cause = "; ".join(said) or first_wrong_step(answer, _iou_steps())
+            raise CheckFailed(f"{name}: expected {expected:.4f}, got {got:.4f} (|A n B| = {inter}, |A u B| = {union})"
+                              + (f": {cause}" if said else f". {cause}" if cause else ""))
+    n = check_steps(name, answer, _iou_steps())
+    passed(name, f"matches segmentation.mask_iou on 10 seeded mask pairs, empty ones included, and on {n} small ones")
 
 
 #: This notebook's exercises, in the order of the notebook (indexed in :data:`actnerf_lite.teach.exercises.EXERCISES`).
 EXERCISES: tuple[Exercise, ...] = (
     Exercise("table_plane", "03", "a RANSAC table plane",
-             "RANSAC: 3 random points -> plane, count points within tol; refit the best plane's inliers by SVD",
+             "re-read the exercise: why does a fit to all the points fail, and which points should the final fit "
+             "use?",
              check_table_plane, _ref_table_plane),
     Exercise("mask_iou", "03", "mask IoU",
-             "|A and B| / |A or B|, and 1.0 when both masks are empty",
+             "intersection over union: which pixels count in each, and what do two empty masks score?",
              check_mask_iou, _ref_mask_iou),
 )

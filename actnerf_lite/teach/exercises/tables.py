@@ -7,7 +7,17 @@ from typing import Callable
 
 import numpy as np
 
-from actnerf_lite.teach.exercises._common import CheckFailed, Exercise, answer_scalar, call, close, passed
+from actnerf_lite.teach.exercises._common import (
+    CheckFailed,
+    Exercise,
+    Step,
+    answer_scalar,
+    call,
+    check_steps,
+    close,
+    first_wrong_step,
+    passed,
+)
 
 
 def _ref_seed_total(values, objects):
@@ -54,6 +64,28 @@ def _total_variants(values, objects) -> list[tuple[tuple[float, float], str]]:
     return out
 
 
+def _triple(out) -> np.ndarray:
+    return np.array([float(np.asarray(x, float).reshape(())) for x in out])
+
+
+def _total_steps() -> list[Step]:
+    """Small sweeps whose total is plain to see."""
+    cases = [
+        ("one object, three seeds at 20, 22 and 24 dB", "the mean and the SAMPLE sd (ddof = 1) over seeds: 22 +- 2 "
+         "over 3", {0: {"mug": 20.0}, 1: {"mug": 22.0}, 2: {"mug": 24.0}}, ("mug",)),
+        ("three objects, three seeds, every run there", "that each seed is first averaged (a mean) over the "
+         "objects: per-seed totals 21, 23, 25", {0: {"mug": 18.0, "rubiks": 22.0, "spam": 23.0},
+                                                 1: {"mug": 23.0, "rubiks": 21.0, "spam": 25.0},
+                                                 2: {"mug": 24.0, "rubiks": 24.0, "spam": 27.0}},
+         ("mug", "rubiks", "spam")),
+        ("two objects, three seeds, seed 2 without its spam run", "that a seed that lacks an object's run is left "
+         "out: 2 seeds", {0: {"mug": 18.0, "spam": 22.0}, 1: {"mug": 23.0, "spam": 21.0}, 2: {"mug": 30.0}},
+         ("mug", "spam")),
+    ]
+    return [Step(case, tests, (values, objects), np.array(_ref_seed_total(values, objects), float),
+                 "your (mean, sd, n_seeds)", pick=_triple) for case, tests, values, objects in cases]
+
+
 def check_seed_total(answer: Callable) -> None:
     """``answer(values {seed: {object: PSNR}}, objects) -> (mean, sd, n_seeds)``: a table's total cell."""
     name = "seed_total"
@@ -71,15 +103,31 @@ def check_seed_total(answer: Callable) -> None:
         if close([mean, sd], [mean_ref, sd_ref], rtol=1e-9, atol=1e-9):
             raise CheckFailed(f"{name}: mean and sd are right but n_seeds = {n:g}, expected {n_ref}: count the "
                               "seeds that have every object")
+        cause = first_wrong_step(answer, _total_steps())
         raise CheckFailed(f"{name}: expected {mean_ref:.4f} ± {sd_ref:.4f} over {n_ref} seeds, got {mean:.4f} ± "
-                          f"{sd:.4f} over {n:g}")
-    passed(name, "matches tables.seed_total on 4 seeded sweeps, an unfinished run included")
+                          f"{sd:.4f} over {n:g}" + (f". {cause}" if cause else ""))
+    k = check_steps(name, answer, _total_steps())
+    passed(name, f"matches tables.seed_total on 4 seeded sweeps, an unfinished run included, and on {k} small ones")
 
 
 def _ref_paired_gain(with_flip, without_flip):
     from actnerf_lite.experiments.tables import paired_gain
 
     return paired_gain(with_flip, without_flip)
+
+
+def _gain_steps() -> list[Step]:
+    """Small paired sweeps whose gain is plain to see."""
+    cases = [
+        ("three seeds, each 2 dB better with the flip", "the per-seed difference with_flip - without_flip: 2 +- 0 "
+         "over 3", {0: 22.0, 1: 25.0, 2: 20.0}, {0: 20.0, 1: 23.0, 2: 18.0}),
+        ("three seeds gaining -1, 2 and 5 dB", "signed differences (a seed may lose) and their sample sd "
+         "(ddof = 1): 2 +- 3 over 3", {0: 19.0, 1: 25.0, 2: 23.0}, {0: 20.0, 1: 23.0, 2: 18.0}),
+        ("seeds 0, 1, 2 with the flip, 1, 2, 3 without", "that only the seeds both sides have are paired (1 and 2)",
+         {0: 30.0, 1: 25.0, 2: 21.0}, {1: 23.0, 2: 18.0, 3: 10.0}),
+    ]
+    return [Step(case, tests, (a, b), np.array(_ref_paired_gain(a, b), float), "your (mean, sd, n_pairs)",
+                 pick=_triple) for case, tests, a, b in cases]
 
 
 def check_paired_gain(answer: Callable) -> None:
@@ -114,19 +162,19 @@ def check_paired_gain(answer: Callable) -> None:
         if close(m, m_ref, rtol=1e-9, atol=1e-9) and not close(sd, sd_ref, rtol=1e-9, atol=1e-9):
             raise CheckFailed(f"{name}: the sd is that of the per-seed DIFFERENCES (np.std, ddof 1: the seeds' "
                               "shared start cancels in them), not the two sides' spreads combined")
+        cause = first_wrong_step(answer, _gain_steps())
         raise CheckFailed(f"{name}: expected {m_ref:+.4f} ± {sd_ref:.4f} over {n_ref} pairs, got {m:+.4f} ± "
-                          f"{sd:.4f} over {n:g}")
-    passed(name, "matches tables.paired_gain on 3 seeded sweeps, unmatched seeds included")
+                          f"{sd:.4f} over {n:g}" + (f". {cause}" if cause else ""))
+    k = check_steps(name, answer, _gain_steps())
+    passed(name, f"matches tables.paired_gain on 3 seeded sweeps, unmatched seeds included, and on {k} small ones")
 
 
 #: This notebook's exercises, in the order of the notebook (indexed in :data:`actnerf_lite.teach.exercises.EXERCISES`).
 EXERCISES: tuple[Exercise, ...] = (
     Exercise("seed_total", "09", "a table's total cell over seeds",
-             "per seed (only seeds with every object): mean over the objects; then np.mean and np.std(..., ddof=1) "
-             "over those seeds, and their number",
+             "re-read the exercise and 'Table I' above: what is the sd taken over, and which seeds count?",
              check_seed_total, _ref_seed_total),
     Exercise("paired_gain", "09", "the flip's gain paired by seed",
-             "seeds both dicts have; d = [with_flip[s] - without_flip[s]]; return np.mean(d), np.std(d, ddof=1), "
-             "len(d)",
+             "re-read the exercise and 'Fig. 6' above: why pair by seed, and which seeds can be paired?",
              check_paired_gain, _ref_paired_gain),
 )

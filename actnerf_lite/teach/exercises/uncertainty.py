@@ -10,13 +10,18 @@ import numpy as np
 from actnerf_lite.teach.exercises._common import (
     CheckFailed,
     Exercise,
+    Step,
     answer_array,
     answer_scalar,
     as_np,
     call,
+    check_steps,
     close,
+    first_wrong_step,
     mismatch,
     passed,
+    relation,
+    size_factors,
 )
 
 
@@ -35,6 +40,29 @@ def _ref_rgb_variance(rgb):
 
     rgb = torch.as_tensor(rgb)
     return EnsembleRender(rgb, rgb[..., 0], rgb[..., 0]).rgb_variance
+
+
+def _variance_steps() -> list[Step]:
+    """Simpler renders, each adding one part of eq. (3)."""
+    import torch
+
+    def members(*colours: list[float], pixels: int = 1):
+        c = torch.tensor(colours, dtype=torch.float64)[:, None, :]  # (M, 1, 3)
+        return c.repeat(1, pixels, 1)
+
+    cases = [
+        ("three members, one pixel, red 0.5, 0.6 and 0.9, green and blue equal", "the squared distance to the "
+         "members' mean, averaged over the members (eq. 3)", members([0.5, 0.5, 0.5], [0.6, 0.5, 0.5],
+                                                                     [0.9, 0.5, 0.5])),
+        ("three members, one pixel, apart in all three channels", "that the squared norm ||mu - C_k||^2 sums the "
+         "three channels", members([0.5, 0.5, 0.5], [0.7, 0.3, 0.6], [0.4, 0.4, 0.9])),
+        ("five members that agree", "that the differences are taken from the members' mean colour mu(r) (all "
+         "members equal: variance 0)", members(*[[0.2, 0.4, 0.6]] * 5)),
+        ("five members, four pixels, shape (M, R, 3)", "the members' axis first and RGB last, whatever lies between",
+         members([0.1, 0.2, 0.3], [0.3, 0.2, 0.1], [0.5, 0.5, 0.5], [0.9, 0.1, 0.4], [0.2, 0.8, 0.6], pixels=4)),
+    ]
+    return [Step(case, tests, (rgb,), _ref_rgb_variance(rgb), "your variance",
+                 factors=size_factors(M=rgb.shape[0], channels=3)) for case, tests, rgb in cases]
 
 
 def check_rgb_variance(answer: Callable) -> None:
@@ -60,8 +88,9 @@ def check_rgb_variance(answer: Callable) -> None:
             (np.sqrt(sq.mean(0)), "you returned a standard deviation: eq. (3) is the variance, no square root"),
             ((x ** 2).sum(-1).mean(0), "the differences must be taken from the members' mean "
              "colour mu(r), not from zero"),
-        ])
-    passed(name, "matches EnsembleRender.rgb_variance on 2 seeded 5-member renders")
+        ], diagnose=lambda: first_wrong_step(answer, _variance_steps()), factors=size_factors(M=M, channels=3))
+    n = check_steps(name, answer, _variance_steps())
+    passed(name, f"matches EnsembleRender.rgb_variance on 2 seeded 5-member renders and on {n} small ones")
 
 
 def _far_near_inputs(seed: int):
@@ -85,6 +114,63 @@ def _ref_far_near_ratio(variance, val_poses, train_poses):
     return float(v[angle >= FAR_DEG].mean() / v[angle <= NEAR_DEG].mean())
 
 
+def _far_near_cause(answer: Callable, val: np.ndarray, train: np.ndarray, angle: np.ndarray, variance: np.ndarray,
+                    got: float, expected: float) -> str:
+    """Which views the answer counts as near and far, read off its ratio when one view's
+    variance is raised (a far view raises the ratio, a near one lowers it, any other leaves it),
+    compared with the kit's; else how the ratio itself differs."""
+    from actnerf_lite.geometry import angle_between_deg
+
+    name = "far_near_ratio"
+    all_angles = angle_between_deg(val[:, None, :3, 3], train[None, :, :3, 3])
+    kit = _groups(angle)
+    others = {"yours measures each view against its FURTHEST training view: near and far are about the NEAREST one "
+              "(the minimum over the training views)": _groups(all_angles.max(1)),
+              "your angles look like radians compared with limits in degrees": _groups(np.radians(angle)),
+              "your angles look like the cosines of the angles (a dot product without np.arccos)":
+                  _groups(np.cos(np.radians(angle)))}
+    if not np.isfinite(got):
+        empty = [why for why, g in others.items() if not (g == "near").any() or not (g == "far").any()]
+        return (f"Your ratio is {got}: a mean over an empty group (0 / 0) or a division by 0, so by your test no view "
+                "is near, or none is far" + (f". Perhaps {'; or '.join(empty)}" if empty else ""))
+    ones = np.ones(len(val))
+    base = answer_scalar(call(answer, name, ones.copy(), val.copy(), train.copy()), name, "the ratio")
+    if not close(base, 1.0, rtol=1e-6):
+        return (f"With the same variance on every view your ratio is {base:.4g}, not 1: the ratio divides the MEAN "
+                "variance of the far views by the MEAN of the near ones, so equal variances give 1")
+    yours = []
+    for k in range(len(val)):
+        bumped = ones.copy()
+        bumped[k] = 2.0
+        r = answer_scalar(call(answer, name, bumped, val.copy(), train.copy()), name, "the ratio")
+        yours.append("far" if r > 1 + 1e-9 else "near" if r < 1 - 1e-9 else "neither")
+    yours = np.array(yours)
+    if (yours == "neither").all():
+        return ("Your ratio does not change when any one view's variance is raised (from 1 to 2, all others 1): it "
+                "is not a ratio of MEANS (a median? a maximum?); eq. (3)'s variances are averaged per group")
+    wrong = np.flatnonzero(yours != kit)
+    if not len(wrong):
+        rel = relation(got, expected)
+        return ("Your near and far views are the kit's (read off your ratio when one view's variance is raised), so "
+                "the difference is in how you average them" + (f": yours is {rel}" if rel else ": take the plain "
+                                                                "mean of each group"))
+    described = "; ".join(
+        f"view {k} ({angle[k]:.1f} deg from its nearest training view, {all_angles[k].max():.1f} deg from its "
+        f"furthest) is '{yours[k]}' in yours, '{kit[k]}' in the kit's" for k in wrong[:3])
+    cause = next((f" {why[0].upper()}{why[1:]}." for why, g in others.items() if (g == yours).all()), "")
+    return (f"Read off your ratio when one view's variance is raised, your groups are {(yours == 'near').sum()} "
+            f"near, {(yours == 'far').sum()} far, {(yours == 'neither').sum()} neither; the kit's "
+            f"{(kit == 'near').sum()}, {(kit == 'far').sum()}, {(kit == 'neither').sum()}. {len(wrong)} views "
+            f"differ: {described}.{cause}")
+
+
+def _groups(angle: np.ndarray) -> np.ndarray:
+    """"near", "far" or "neither" for each view, by its angle to the training views (degrees)."""
+    from actnerf_lite.nerf.training import FAR_DEG, NEAR_DEG
+
+    return np.where(angle >= FAR_DEG, "far", np.where(angle <= NEAR_DEG, "near", "neither"))
+
+
 def check_far_near_ratio(answer: Callable) -> None:
     """``answer(variance (V,), val_poses (V, 4, 4), train_poses (T, 4, 4)) -> float``."""
     from actnerf_lite.nerf.training import FAR_DEG, NEAR_DEG
@@ -103,7 +189,8 @@ def check_far_near_ratio(answer: Callable) -> None:
                 f"{name}: expected {expected:.4f}, got {got:.4f}. On this input {near.sum()} validation views "
                 f"are within {NEAR_DEG:.0f} deg of their NEAREST training view and {far.sum()} are at least "
                 f"{FAR_DEG:.0f} deg from every one (angles seen from the object's centre, in degrees); the "
-                "ratio is the mean variance of the far views over that of the near ones")
+                "ratio is the mean variance of the far views over that of the near ones. "
+                + _far_near_cause(answer, val, train, angle, variance, got, expected))
     passed(name, f"matches the fit command's variance_far_over_near (near <= {NEAR_DEG:.0f} deg, "
            f"far >= {FAR_DEG:.0f} deg) on 2 seeded view sets")
 
@@ -111,9 +198,10 @@ def check_far_near_ratio(answer: Callable) -> None:
 #: This notebook's exercises, in the order of the notebook (indexed in :data:`actnerf_lite.teach.exercises.EXERCISES`).
 EXERCISES: tuple[Exercise, ...] = (
     Exercise("rgb_variance", "02", "the per-ray RGB variance of eq. (3)",
-             "mean over members (axis 0) of the squared distance to the members' mean, summed over RGB",
+             "read eq. (3): over which axis is it averaged, and over which summed?",
              check_rgb_variance, _ref_rgb_variance),
     Exercise("far_near_ratio", "02", "the far / near variance ratio",
-             "angle from each validation view to its nearest training view; near <= 15 deg, far >= 40 deg",
+             "re-read the exercise's definition of near and far: an angle to EVERY training view, or to SOME "
+             "training view?",
              check_far_near_ratio, _ref_far_near_ratio),
 )
