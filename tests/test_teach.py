@@ -6,6 +6,8 @@ in the fast mode, fails only in exercise or check cells and only with NotImpleme
 """
 from __future__ import annotations
 
+import json
+import os
 import re
 from pathlib import Path
 
@@ -15,13 +17,26 @@ from nbformat.v4 import new_code_cell, new_markdown_cell, new_notebook, new_outp
 
 from actnerf_lite.__main__ import main
 from actnerf_lite.teach.exercises import EXERCISES, NOTEBOOK_MODULES
-from actnerf_lite.teach.grade import cell_errors, check_folder, execute, exercises_start, role, score
+from actnerf_lite.teach.grade import (
+    Score,
+    cell_errors,
+    check_folder,
+    execute,
+    exercises_start,
+    format_score,
+    role,
+    score,
+    select_notebooks,
+)
 from actnerf_lite.teach.student import (
     BEGIN,
     END,
+    GENERIC_HINT,
+    HINTS_ENV,
     MARKDOWN_STUB,
     MarkerError,
     check_name,
+    hints_wanted,
     is_solution_cell,
     student_notebook,
     write_student_version,
@@ -64,7 +79,7 @@ def test_solution_becomes_a_stub_with_the_exercises_hint():
     st = student_notebook(nb, "demo.ipynb")
     code = st.cells[3].source
     assert "def mask_iou(a, b):" in code and '"""Intersection over union."""' in code
-    assert "union" not in code.split('"""')[-1] and BEGIN not in code and END not in code
+    assert "logical_or" not in code and "union =" not in code and BEGIN not in code and END not in code
     stub = [line for line in code.splitlines() if "NotImplementedError" in line]
     assert len(stub) == 1 and stub[0].startswith("    raise NotImplementedError(")
     assert EXERCISES["mask_iou"].hint in stub[0] and "mask_iou:" in stub[0]
@@ -138,18 +153,139 @@ def test_command_line_student(tmp_path, capsys):
 
 
 # ------------------------------------------------------------------------------- the grader
-def test_grader_scores_passed_not_done_and_wrong(tmp_path):
-    """Three copies of one exercise, run by nbclient: the solution, the stub, a wrong answer."""
+#: An answer no check anticipates: the union counted as |A| + |B| (the overlap twice).
+UNION_TWICE = SOLUTION.replace("union = np.logical_or(a, b).sum()", "union = a.sum() + b.sum()")
+
+
+def test_grader_scores_passed_not_done_and_wrong(tmp_path, capfd):
+    """Four copies of one exercise, run by nbclient: the solution, the stub, a known wrong answer and
+    one that no check anticipates. The report gives each message whole, and the kernels print nothing."""
     nbformat.write(_exercise_notebook(), tmp_path / "01_solution.ipynb")
     nbformat.write(student_notebook(_exercise_notebook()), tmp_path / "02_stub.ipynb")
     wrong = SOLUTION.replace("np.logical_or(a, b).sum()", "a.sum()")  # divides by |A|
     nbformat.write(_exercise_notebook(wrong), tmp_path / "03_wrong.ipynb")
+    nbformat.write(_exercise_notebook(UNION_TWICE), tmp_path / "04_unanticipated.ipynb")
     lines: list[str] = []
-    scores = check_folder(tmp_path, exercises_only=True, report=lines.append)
+    scores = check_folder(tmp_path, exercises_only=True, report=lines.append, width=80)
     assert [(s.notebook, s.status) for s in scores] == [
-        ("01_solution", "passed"), ("02_stub", "not done"), ("03_wrong", "wrong")]
+        ("01_solution", "passed"), ("02_stub", "not done"), ("03_wrong", "wrong"), ("04_unanticipated", "wrong")]
     assert "divided by |A|" in scores[2].message and "mask_iou" in scores[1].message
-    assert len(lines) == 3 and "not done" in lines[1]
+    assert "counts the overlap twice" in scores[3].message  # a cause, not only the two numbers
+    assert len(lines) == 4 and "not done" in lines[1]
+    for s, text in zip(scores, lines):  # every word of every message is printed, none cut
+        head, *body = text.splitlines()
+        assert head.split() == [s.notebook, s.exercise, *s.status.split()]
+        assert " ".join(body).split() == s.message.removeprefix(f"{s.exercise}: ").split()
+        assert all(len(line) <= 80 for line in body)
+    err = capfd.readouterr().err
+    assert "without encryption" not in err and "WARNING" not in err, err
+
+
+def test_kernels_import_the_grading_kit(monkeypatch):
+    """The kernels get the grader's kit first on PYTHONPATH (and the variable back as it was after)."""
+    from actnerf_lite.teach.grade import _environment, kit_root
+
+    assert (kit_root() / "actnerf_lite" / "teach" / "grade.py").is_file()
+    monkeypatch.setenv("PYTHONPATH", "/elsewhere")
+    with _environment(fast=True):
+        assert os.environ["PYTHONPATH"].split(os.pathsep) == [str(kit_root()), "/elsewhere"]
+        assert os.environ["ACTNERF_FAST"] == "1"
+    assert os.environ["PYTHONPATH"] == "/elsewhere"
+
+
+def test_report_prints_whole_messages_wrapped_at_words():
+    words = [f"word{i:03d}" for i in range(120)] + ["a-very-long-token-that-is-wider-than-the-report-itself" * 2]
+    s = Score("05_grasp_scoring", "grasp_quality", "wrong", "grasp_quality: " + " ".join(words))
+    text = format_score(s, width=60)
+    first, *rest = text.splitlines()
+    assert first.split() == ["05_grasp_scoring", "grasp_quality", "wrong"]
+    assert " ".join(rest).split() == words  # all of it, in order, no word broken
+    assert all(line.startswith("    ") for line in rest)
+    assert all(len(line) <= 60 for line in rest if " " in line.strip())  # only an unbreakable word may be wider
+    assert format_score(Score("x", "y", "passed")) == "x".ljust(32) + " " + "y".ljust(22) + " passed"
+
+
+def _folder_of_notebooks(tmp_path: Path, names: list[str]) -> Path:
+    for name in names:
+        nbformat.write(_exercise_notebook(), tmp_path / name)
+    return tmp_path
+
+
+def test_select_notebooks_by_file_name_stem_or_number(tmp_path):
+    folder = _folder_of_notebooks(tmp_path, ["01_volume_rendering.ipynb", "03_segmentation_effect.ipynb",
+                                             "10_extra.ipynb"])
+    third = folder / "03_segmentation_effect.ipynb"
+    assert select_notebooks(folder) == sorted(folder.glob("*.ipynb"))
+    for name in ("03_segmentation_effect.ipynb", "03_segmentation_effect", "03", "3", " 03 "):
+        assert select_notebooks(folder, [name]) == [third]
+    assert select_notebooks(folder, ["10", "01", "10_extra"]) == [folder / "01_volume_rendering.ipynb",
+                                                                  folder / "10_extra.ipynb"]
+    for bad in ("02", "segmentation", "03_segmentation_effect.py", "1_volume_rendering"):
+        with pytest.raises(ValueError, match=re.escape(f"--notebook {bad!r} is not a notebook")) as info:
+            select_notebooks(folder, [bad])
+        assert "01_volume_rendering.ipynb (01), 03_segmentation_effect.ipynb (03), 10_extra.ipynb (10)" in \
+            str(info.value)
+
+
+def test_command_line_check_one_notebook(tmp_path, capsys, monkeypatch):
+    """``--notebook`` runs that notebook alone (one kernel); a wrong name is an error listing the valid ones
+    before any kernel starts."""
+    monkeypatch.delenv(HINTS_ENV, raising=False)
+    folder = _folder_of_notebooks(tmp_path, ["01_first.ipynb", "02_second.ipynb"])
+    nbformat.write(student_notebook(_exercise_notebook()), folder / "02_second.ipynb")
+    assert main(["teach", "check", str(folder), "--notebook", "99", "--exercises-only"]) == 2
+    err = capsys.readouterr().err
+    assert "--notebook '99' is not a notebook" in err and "01_first.ipynb (01), 02_second.ipynb (02)" in err
+    assert main(["teach", "check", str(folder), "--notebook", "02", "--exercises-only", "--json"]) == 0
+    result = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+    assert result["notebooks"] == 1 and result["score"] == "0/1" and result["not_done"] == 1
+    assert [s["notebook"] for s in result["per_exercise"]] == ["02_second"]
+    assert EXERCISES["mask_iou"].hint in result["per_exercise"][0]["message"]
+
+
+def test_the_instructor_switch_withholds_the_hints(tmp_path, monkeypatch):
+    nb = _exercise_notebook()
+    hint = EXERCISES["mask_iou"].hint
+    assert hint in student_notebook(nb).cells[3].source
+    bare = student_notebook(nb, hints=False).cells[3].source
+    assert hint not in bare and f"NotImplementedError('mask_iou: {GENERIC_HINT}')" in bare
+    # the grader leaves a stub's hint out of a "not done" score
+    done = student_notebook(nb)
+    done.cells[4].outputs = [new_output("error", ename="NotImplementedError", evalue=f"mask_iou: {hint}",
+                                        traceback=[])]
+    done.cells[4].execution_count = 1
+    assert score(done, "x")[0].message == f"mask_iou: {hint}"
+    assert score(done, "x", hints=False)[0] == Score("x", "mask_iou", "not done", "")
+    # --no-hints and the environment variable
+    monkeypatch.delenv(HINTS_ENV, raising=False)
+    assert hints_wanted() and not hints_wanted(no_hints=True)
+    for value, wanted in (("1", False), ("yes", False), ("0", True), ("", True)):
+        monkeypatch.setenv(HINTS_ENV, value)
+        assert hints_wanted() is wanted
+    monkeypatch.delenv(HINTS_ENV)
+    src = tmp_path / "instructor"
+    src.mkdir()
+    nbformat.write(nb, src / "01_demo.ipynb")
+    assert main(["teach", "student", "--notebooks", str(src), "--out", str(tmp_path / "a"), "--no-hints"]) == 0
+    assert hint not in (tmp_path / "a" / "01_demo.ipynb").read_text()
+    monkeypatch.setenv(HINTS_ENV, "1")
+    assert main(["teach", "student", "--notebooks", str(src), "--out", str(tmp_path / "b")]) == 0
+    assert hint not in (tmp_path / "b" / "01_demo.ipynb").read_text()
+    monkeypatch.delenv(HINTS_ENV)
+    assert main(["teach", "student", "--notebooks", str(src), "--out", str(tmp_path / "c")]) == 0
+    assert hint in (tmp_path / "c" / "01_demo.ipynb").read_text()
+
+
+#: What a hint may not hold: code (a library's function, a call, an assignment, a slice) or a formula's parts.
+CODE_IN_HINT = re.compile(r"\b(np|torch|Rotation)\.|\w{2,}\(|\w\s?=\s?\w|\[:|\^|\bsum_|\|\||[<>]=")
+
+
+@pytest.mark.parametrize("name", sorted(EXERCISES))
+def test_default_hints_nudge_without_code(name):
+    """A stub's hint says where to look (an equation, a section, a question), not what to write."""
+    hint = EXERCISES[name].hint
+    assert not CODE_IN_HINT.search(hint), hint
+    assert re.search(r"eq\. \(\d+\)|'[^']+'|exercise|\?", hint), hint
 
 
 def test_score_reads_error_outputs():

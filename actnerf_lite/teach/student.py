@@ -10,7 +10,9 @@ check cell that calls ``check_<name>(answer)`` (its notebook's module of :mod:`a
 
 In the student version every such region becomes ``raise NotImplementedError("<name>: <hint>")``
 at the marker's indentation (so the function is still defined and the check cell reports "not
-done"); in a markdown cell it becomes "YOUR ANSWER HERE". Outputs and execution counts are
+done"); in a markdown cell it becomes "YOUR ANSWER HERE". The hint is the exercise's nudge (which
+equation or section to read); ``hints=False`` (``teach student --no-hints``, or
+``ACTNERF_NO_HINTS=1``: :func:`hints_wanted`) writes stubs without one. Outputs and execution counts are
 cleared and cells tagged ``solution-only`` dropped. A marker out of place (a BEGIN without an END,
 an END without a BEGIN, a BEGIN inside a region) is a :class:`MarkerError` naming the notebook and
 the cell. The same input always gives the same bytes.
@@ -18,6 +20,7 @@ the cell. The same input always gives the same bytes.
 from __future__ import annotations
 
 import copy
+import os
 import re
 from pathlib import Path
 
@@ -28,6 +31,14 @@ SOLUTION_ONLY = "solution-only"
 CHECK_CALL = re.compile(r"\bcheck_(\w+)\s*\(")
 MARKDOWN_STUB = "YOUR ANSWER HERE"
 GENERIC_HINT = "write your answer here"
+#: Set to 1 (or true / yes / on) to withhold the hints: from the stubs that ``teach student``
+#: writes and from what ``teach check`` prints.
+HINTS_ENV = "ACTNERF_NO_HINTS"
+
+
+def hints_wanted(no_hints: bool = False) -> bool:
+    """Whether to give the hints: not when ``no_hints`` (``--no-hints``) or :data:`HINTS_ENV` is set."""
+    return not (no_hints or os.environ.get(HINTS_ENV, "").strip().lower() in ("1", "true", "yes", "on"))
 
 
 class MarkerError(ValueError):
@@ -76,15 +87,16 @@ def stub_source(source: str, hint: str, where: str, markdown: bool = False) -> s
     return "\n".join(out)
 
 
-def _hint(cells: list, i: int) -> str:
-    """The hint of the exercise that the first check cell after cell ``i`` checks."""
+def _hint(cells: list, i: int, hints: bool = True) -> str:
+    """The stub's message for the exercise that the first check cell after cell ``i`` checks: its
+    name and its hint (:data:`GENERIC_HINT` when ``hints`` is False or it has none)."""
     from actnerf_lite.teach.exercises import EXERCISES
 
     for cell in cells[i + 1:]:
         name = check_name(cell)
         if name is not None:
             e = EXERCISES.get(name)
-            return f"{name}: {e.hint}" if e else f"{name}: {GENERIC_HINT}"
+            return f"{name}: {e.hint}" if e and hints else f"{name}: {GENERIC_HINT}"
         if is_solution_cell(cell):
             break
     return GENERIC_HINT
@@ -97,8 +109,9 @@ def _clean(cell) -> None:
     cell.get("metadata", {}).pop("execution", None)
 
 
-def student_notebook(nb, name: str = "notebook"):
-    """The student version of a notebook (an ``nbformat`` node; the input is not changed)."""
+def student_notebook(nb, name: str = "notebook", hints: bool = True):
+    """The student version of a notebook (an ``nbformat`` node; the input is not changed); its
+    stubs carry the exercises' hints unless ``hints`` is False."""
     nb = copy.deepcopy(nb)
     cells = []
     for i, cell in enumerate(nb.cells):
@@ -107,7 +120,8 @@ def student_notebook(nb, name: str = "notebook"):
         where = f"{name}, cell {i}" + (f" (id {cell['id']})" if cell.get("id") else "")
         source = cell.get("source", "")
         if is_solution_cell(cell) or END in source:
-            cell["source"] = stub_source(source, _hint(nb.cells, i), where, markdown=cell["cell_type"] == "markdown")
+            cell["source"] = stub_source(source, _hint(nb.cells, i, hints), where,
+                                         markdown=cell["cell_type"] == "markdown")
         _clean(cell)
         cells.append(cell)
     nb.cells = cells
@@ -115,9 +129,10 @@ def student_notebook(nb, name: str = "notebook"):
     return nb
 
 
-def write_student_version(src: str | Path, out: str | Path) -> list[Path]:
+def write_student_version(src: str | Path, out: str | Path, hints: bool = True) -> list[Path]:
     """Write the student version of every ``*.ipynb`` in ``src`` to ``out`` (created); returns
-    the written paths. Every notebook is checked before any is written."""
+    the written paths. Every notebook is checked before any is written; ``hints=False`` writes
+    stubs without the exercises' hints."""
     import nbformat
 
     src, out = Path(src), Path(out)
@@ -130,7 +145,7 @@ def write_student_version(src: str | Path, out: str | Path) -> list[Path]:
     texts = {}
     for p in paths:
         nb = nbformat.read(p, as_version=4)
-        texts[p.name] = nbformat.writes(student_notebook(nb, f"{src.name}/{p.name}")) + "\n"
+        texts[p.name] = nbformat.writes(student_notebook(nb, f"{src.name}/{p.name}", hints)) + "\n"
     out.mkdir(parents=True, exist_ok=True)
     written = []
     for fname, text in texts.items():
