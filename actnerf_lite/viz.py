@@ -231,12 +231,13 @@ class SceneViewer:
             default: the model's initial state.
         zmq_url: connect to a running meshcat server instead of starting one (``close`` then
             leaves that server alone).
-        camera: eye position of the browser's camera (it looks at the world origin); default:
-            picked from the model's extent.
+        camera: eye position of the browser's camera; default: picked from the model's extent.
+        target: the point the camera looks at and orbits (world); default: the origin.
     """
 
     def __init__(self, model: mujoco.MjModel, data: mujoco.MjData | None = None,
-                 zmq_url: str | None = None, camera: np.ndarray | None = None):
+                 zmq_url: str | None = None, camera: np.ndarray | None = None,
+                 target: np.ndarray | None = None):
         self.model = model
         self.vis = meshcat.Visualizer(zmq_url=zmq_url)
         self._bodies: list[tuple[int, str]] = []  # (body id, meshcat path) of drawn moving bodies
@@ -244,10 +245,11 @@ class SceneViewer:
         if data is None:
             data = mujoco.MjData(model)
         self.update(data)
-        self.set_camera(camera if camera is not None else self._default_eye(data))
+        self.set_camera(camera if camera is not None else self._default_eye(data), target)
 
     # ---- the MuJoCo model ---------------------------------------------------------------
-    def _body_path(self, body: int) -> str:
+    def body_path(self, body: int) -> str:
+        """The meshcat path of a MuJoCo body (its geoms are drawn under it)."""
         return f"{_ROOT}/{_safe(self.model.body(body).name, f'body{body}')}"
 
     def _draw_model(self) -> None:
@@ -261,11 +263,26 @@ class SceneViewer:
                 continue
             obj, T_body_geom = made
             body = int(m.geom_bodyid[g])
-            node = self.vis[self._body_path(body)][_safe(m.geom(g).name, f"geom{g}")]
+            node = self.vis[self.body_path(body)][_safe(m.geom(g).name, f"geom{g}")]
             node.set_object(obj)
             node.set_transform(T_body_geom)
             drawn.add(body)
-        self._bodies = [(b, self._body_path(b)) for b in sorted(drawn) if b != 0]
+        self._bodies = [(b, self.body_path(b)) for b in sorted(drawn) if b != 0]
+
+    def ghost(self, body: int, opacity: float = 0.3) -> None:
+        """Redraw a body's geoms see-through (``opacity`` times their own) and without writing depth,
+        so that a surface drawn where they are (e.g. a learned model of them) shows through them
+        instead of fighting them for the same pixels."""
+        m = self.model
+        for g in range(m.ngeom):
+            made = geom_object(m, g) if m.geom_bodyid[g] == body and is_visible(m, g) else None
+            if made is None:
+                continue
+            obj, _ = made
+            obj.material.opacity = float(obj.material.opacity) * opacity
+            obj.material.transparent = True
+            obj.material.properties["depthWrite"] = False
+            self.vis[self.body_path(body)][_safe(m.geom(g).name, f"geom{g}")].set_object(obj)
 
     def body_paths(self) -> list[tuple[int, str]]:
         """(body id, meshcat path) of every drawn moving body (what an animation moves)."""
@@ -330,9 +347,16 @@ class SceneViewer:
         """Remove what was drawn under ``name`` (e.g. ``"frustums"``, ``"mesh"``, ``"mujoco"``)."""
         self.vis[name].delete()
 
-    def set_camera(self, eye: np.ndarray) -> None:
-        """Put the browser's camera at ``eye`` (world, z up); it keeps looking at the origin."""
-        x, y, z = np.asarray(eye, float)
+    def set_camera(self, eye: np.ndarray, target: np.ndarray | None = None) -> None:
+        """Put the browser's camera at ``eye`` looking at ``target`` (world, z up; default: the
+        origin), the point its mouse controls orbit."""
+        target = np.zeros(3) if target is None else np.asarray(target, float)
+        # meshcat 0.3.2's orbit controls look at three.js' origin (it has no command for their
+        # target): the drawn scene and the floor grid are moved by -target, so the origin is the target
+        shift = make_pose(np.eye(3), -target)
+        for root in (self.vis, self.vis["/Grid"], self.vis["/Axes"]):
+            root.set_transform(shift)
+        x, y, z = np.asarray(eye, float) - target
         # the default camera hangs under a node that turns three.js' y-up into meshcat's z-up
         self.vis["/Cameras/default/rotated/<object>"].set_property("position", [x, z, -y])
 
@@ -345,11 +369,17 @@ class SceneViewer:
         """A snapshot of the scene as an IPython HTML iframe that needs no server (remote kernels)."""
         return self.vis.render_static(height=height)
 
-    def static_html(self, path: str | Path) -> Path:
-        """Write the scene as a standalone HTML page (meshcat's JS inline; opens offline)."""
+    def static_html(self, path: str | Path, overlay: str = "") -> Path:
+        """Write the scene as a standalone HTML page (meshcat's JS inline; opens offline);
+        ``overlay``: HTML (e.g. a legend and its script) added at the end of the page's body,
+        where a script finds the meshcat viewer as ``viewer``."""
         path = Path(path)
         path.parent.mkdir(parents=True, exist_ok=True)
-        path.write_text(self.vis.static_html(), encoding="utf-8")
+        page = self.vis.static_html()
+        if overlay:
+            end = page.rindex("</body>")
+            page = page[:end] + overlay + page[end:]
+        path.write_text(page, encoding="utf-8")
         return path
 
     @property
@@ -386,16 +416,17 @@ def static_html(scene: Any, path: str | Path, data: mujoco.MjData | None = None,
                 frustum_colors: np.ndarray | None = None,
                 candidates: np.ndarray | None = None, values: np.ndarray | None = None,
                 mesh: trimesh.Trimesh | None = None, T_world_mesh: np.ndarray | None = None,
-                camera: np.ndarray | None = None) -> Path:
+                camera: np.ndarray | None = None, target: np.ndarray | None = None) -> Path:
     """Write a standalone Meshcat page of a scene and return its path.
 
     ``scene``: anything with ``.model`` (and ``.data``) such as the workcell, a ``(model, data)``
     pair, or a ``mujoco.MjModel``. Optional overlays: camera ``frustums`` (N, 4, 4) with ``intr``
     (default 64x64, 45 deg) coloured by ``frustum_colors`` (default: index), ``candidates`` coloured
-    by ``values``, and a ``mesh`` at ``T_world_mesh``. The meshcat server is stopped afterwards.
+    by ``values``, and a ``mesh`` at ``T_world_mesh``; the browser's camera at ``camera`` looking at
+    ``target`` (:class:`SceneViewer`). The meshcat server is stopped afterwards.
     """
     model, data = _as_model_data(scene, data)
-    with SceneViewer(model, data, camera=camera) as viewer:
+    with SceneViewer(model, data, camera=camera, target=target) as viewer:
         if frustums is not None:
             viewer.show_frustums(frustums, intr or Intrinsics(64, 64, CAMERA_FOVY_DEG), frustum_colors)
         if candidates is not None:

@@ -174,3 +174,30 @@ def test_scene_argument_forms(model):
 def test_workcell_robots_show(empty_page, tmp_path):
     page = screenshot(viz.static_html(Workcell(), tmp_path / "workcell.html"), tmp_path)
     assert count(page, "white") > count(empty_page, "white") + 2500  # the off-white Pandas
+
+
+@pytest.mark.browser
+def test_camera_looks_at_its_target_and_a_ghost_shows_what_is_behind_it(tmp_path):
+    """``target`` puts a point off the origin at the image's centre; a ghosted body lets a body
+    behind it show through (and stays drawn: faintly, over the floor)."""
+    target, eye = np.array([0.6, 0.4, 0.3]), np.array([1.1, -0.2, 0.6])
+    behind = target + 0.35 * (target - eye) / np.linalg.norm(target - eye)
+    model = mujoco.MjModel.from_xml_string(f"""
+<mujoco><worldbody>
+  <body name="box" pos="{' '.join(map(str, target))}"><geom type="box" size=".1 .1 .1" rgba="1 0 0 1"/></body>
+  <body name="ball" pos="{' '.join(map(str, behind))}"><geom type="sphere" size=".07" rgba="0 1 0 1"/></body>
+</worldbody></mujoco>""")
+    pages = []
+    for ghost in (False, True):
+        with viz.SceneViewer(model, camera=eye, target=target) as viewer:
+            if ghost:
+                viewer.ghost(model.body("box").id, 0.3)
+            pages.append(screenshot(viewer.static_html(tmp_path / f"ghost{ghost}.html"), tmp_path))
+    solid, ghosted = pages
+    ys, xs = np.nonzero((solid[..., 0] > 150) & (solid[..., 1] < 70) & (solid[..., 2] < 70))
+    h, w = solid.shape[:2]
+    assert len(xs) > 2000 and abs(xs.mean() - w / 2) < 0.03 * w and abs(ys.mean() - h / 2) < 0.03 * h
+    assert count(solid, "green") < 50  # the ball hides behind the box
+    ball = lambda img: int(((img[..., 1] > 80) & (img[..., 2] < 40)).sum())  # noqa: E731 green, maybe red-tinted
+    assert ball(ghosted) > 800 > 300 > ball(solid)  # the ball shows through the ghost (the axes' green line: ~100)
+    assert count(ghosted, "red") < count(solid, "red") / 4
