@@ -118,11 +118,13 @@ class Recorder:
     def finish(self, learner, metrics: dict, mesh, title: str) -> None:
         """The run's final outputs: curves.png, replay.html, episode.npz, model.pt and metrics.json
         (written last: a folder with it is finished); the resumable state is dropped."""
-        from actnerf_lite.active.replay import save_curves, save_replay
+        from actnerf_lite.active.replay import learned_surface, save_curves, save_replay
 
         s = self.state
         save_curves(s.records, self.folder.path / "curves.png", title=title)
-        save_replay(self.wc, s.replay_frames, self.folder, self.folder.path / "replay.html", mesh)
+        save_replay(self.wc, s.replay_frames, self.folder, self.folder.path / "replay.html",
+                    learned_surface(learner, mesh) if mesh is not None else None, labels=s.replay_labels,
+                    title=title)
         np.savez_compressed(self.folder.path / "episode.npz", qpos=np.stack(s.replay_frames),
                             labels=np.array(s.replay_labels))
         self.save_model(learner)

@@ -2,9 +2,12 @@
 Meshcat replay of the episode (``replay.html``).
 
 The replay page animates every body of the workcell through the robot's actions (meshcat's
-animation: the page's "Animations" menu plays, pauses and scrubs it), draws the training cameras'
-frustums coloured by the iteration that took them (dark: early, yellow: late) and the learned
-surface (marching cubes of the final model) at the object's believed pose.
+animation; the bar under the scene plays, pauses and seeks it and marks the iterations and the
+flips), draws the cameras' frustums coloured by kind (initial, chosen, chosen after the flip, pose
+re-acquisition, set aside: :data:`CAMERA_KINDS`, listed in the page's legend) and the learned
+surface (marching cubes of the final model, in its learned colours) at the object's believed pose,
+which changes at the end of a flip (section IV). The simulator's object is a see-through ghost (it
+would fight the learned surface for the same pixels); the legend's checkboxes show or hide each part.
 """
 from __future__ import annotations
 
@@ -62,27 +65,76 @@ def save_curves(records: Sequence[dict], path: str | Path, title: str = "", budg
     return path
 
 
-def save_replay(wc, frames: list[np.ndarray], folder, path: str | Path, mesh=None, fps: float = 10.0) -> Path:
+#: The kinds of camera the replay draws: (frustum colour, legend label), in the legend's order.
+CAMERA_KINDS: dict[str, tuple[str, str]] = {
+    "initial": ("#101010", "initial views"),
+    "chosen": ("#ffd400", "chosen views (and perturbed twins)"),
+    "after_flip": ("#ff2bd6", "chosen views after the flip"),
+    "reacquisition": ("#00e5ff", "pose re-acquisition views"),
+    "set_aside": ("#ff3b30", "set aside: the robot hid the object"),
+}
+#: What each kind is, the legend's tooltip.
+_KIND_NOTES = {
+    "initial": "iteration 0: the views the model starts from",
+    "chosen": "the view each iteration chose (eq. 6-8) and its perturbed twins, before any flip",
+    "after_flip": "the views chosen at and after the flip's iteration, fused through the re-acquired pose",
+    "reacquisition": "captures for the pose re-acquisition (iNeRF): the reference views before the flip "
+                     "and the recovery views after it; not trained on",
+    "set_aside": "captures kept out of training because the robot hid too much of the object",
+}
+#: Meshcat node of the learned surface and of the frustums of each camera kind (``cameras/<kind>``).
+SURFACE_NODE, CAMERAS_NODE = "learned_surface", "cameras"
+#: The replay's initial view: the camera looks at the object's centre, raised by ``_TARGET_RISE``
+#: metres towards the arms' working height, from ``_EYE_OFFSET`` (metres, world) away.
+_TARGET_RISE = 0.17
+_EYE_OFFSET = np.array([0.09, -1.0, 0.28])
+#: Opacity of the simulator's object in the replay (a ghost: the learned surface shows through it).
+TRUTH_OPACITY = 0.3
+
+
+def save_replay(wc, frames: list[np.ndarray], folder, path: str | Path, mesh=None, fps: float = 10.0,
+                labels: Sequence[str] | None = None, title: str = "") -> Path:
     """Write ``replay.html`` for a run in the workcell ``wc``: its recorded ``frames`` (joint
     positions, one per :data:`actnerf_lite.active.recorder.REPLAY_DT` simulated seconds and at the
-    end of every robot action) played at ``fps``, with the training cameras of the run folder
-    ``folder`` (a :class:`~actnerf_lite.runfolder.RunFolder`) and the learned ``mesh``."""
+    end of every robot action; ``labels`` the recorder's ``"<iteration>:<action>"`` of each) played
+    at ``fps``, with the cameras of the run folder ``folder`` (a
+    :class:`~actnerf_lite.runfolder.RunFolder`) coloured by kind (:data:`CAMERA_KINDS`) and the
+    learned ``mesh`` (object frame; its vertex colours, :func:`learned_surface`) at the believed
+    object pose of each moment. The simulator's object is a ghost (:data:`TRUTH_OPACITY`, see
+    :meth:`~actnerf_lite.viz.SceneViewer.ghost`), so that it does not fight the learned surface for
+    the same pixels; the page's legend (a checkbox per part) and its *Scene* controls hide or show
+    each part. A bar under the scene marks the iterations and the flips (:func:`replay_timeline`)
+    and follows the animation."""
     import meshcat.animation
     import mujoco
+    from matplotlib.colors import to_rgb
 
     from actnerf_lite.viz import SceneViewer
 
     data = mujoco.MjData(wc.model)
-    data.qpos[:] = frames[0] if frames else wc.data.qpos
+    data.qpos[:] = frames[0] if len(frames) else wc.data.qpos
     mujoco.mj_kinematics(wc.model, data)
-    cams, iters = _training_cameras(folder)
+    records = folder.records()
+    flips = flip_iterations(records)
+    cams = replay_cameras(folder, flips)
+    timeline = replay_timeline(labels if labels is not None and len(labels) == len(frames) else [], flips)
+    beliefs = _belief_track(cams, timeline, wc.believed_object_pose)
+    target = beliefs[0][1][:3, 3] + np.array([0.0, 0.0, _TARGET_RISE])
+    truth = wc.object_body
     with contextlib.redirect_stdout(io.StringIO()):  # meshcat announces its (temporary) server's URL
-        viewer = SceneViewer(wc.model, data, camera=np.array([0.95, -1.1, 1.2]))
+        viewer = SceneViewer(wc.model, data, camera=target + _EYE_OFFSET, target=target)
     with viewer:
-        if len(cams):
-            viewer.show_frustums(cams, wc.intr, colors=iters.astype(float), scale=0.06)
-        if mesh is not None and len(getattr(mesh, "faces", [])):
-            viewer.show_mesh(mesh, wc.believed_object_pose, color=(0.2, 0.6, 1.0))
+        viewer.ghost(truth, TRUTH_OPACITY)
+        counts = {}
+        for kind, (colour, _) in CAMERA_KINDS.items():
+            poses = np.array([c["T_world_cam"] for c in cams if c["kind"] == kind]).reshape(-1, 4, 4)
+            counts[kind] = len(poses)
+            if len(poses):
+                rgb = np.tile(to_rgb(colour), (len(poses), 1))
+                viewer.show_frustums(poses, wc.intr, colors=rgb, scale=0.06, name=f"{CAMERAS_NODE}/{kind}")
+        surface = mesh is not None and len(getattr(mesh, "faces", [])) > 0
+        if surface:
+            viewer.show_mesh(mesh, beliefs[-1][1], name=SURFACE_NODE)
         if len(frames) > 1:
             anim = meshcat.animation.Animation(default_framerate=fps)
             for i, q in enumerate(frames):
@@ -91,18 +143,210 @@ def save_replay(wc, frames: list[np.ndarray], folder, path: str | Path, mesh=Non
                 with anim.at_frame(viewer.vis, i) as frame:
                     for body, node in viewer.body_paths():
                         frame[node].set_transform(_body_pose(data, body))
+            if surface:  # the surface follows the belief, which changes at the flips' ends
+                keys = {}
+                for n, (f, T) in enumerate(beliefs):
+                    if n > 0 and f > 0:
+                        keys[f - 1] = beliefs[n - 1][1]  # the belief before holds until the flip's end
+                    keys[f] = T
+                keys.setdefault(len(frames) - 1, beliefs[-1][1])
+                for f in sorted(keys):
+                    with anim.at_frame(viewer.vis, f) as frame:
+                        frame[SURFACE_NODE].set_transform(keys[f])
             viewer.vis.set_animation(anim, play=True, repetitions=1)
-        return viewer.static_html(path)
+        overlay = _overlay(title, counts, surface, viewer.body_path(truth), timeline, len(frames), fps)
+        return viewer.static_html(path, overlay)
 
 
-def _training_cameras(folder) -> tuple[np.ndarray, np.ndarray]:
-    """World poses of the training cameras when they were taken, and their iteration."""
-    file = folder.captures_dir / "captures.jsonl"
-    if not file.exists():
-        return np.zeros((0, 4, 4)), np.zeros(0)
-    rows = [json.loads(line) for line in file.read_text().splitlines() if line.strip()]
-    return (np.array([r["T_world_cam"] for r in rows], float).reshape(-1, 4, 4),
-            np.array([r["iteration"] for r in rows], float))
+def learned_surface(learner, mesh):
+    """A copy of ``mesh`` (object frame, e.g. :func:`actnerf_lite.nerf.metrics.density_mesh`)
+    with the learner's colour at each vertex: the members' mean (the colour of the ensemble-mean
+    render; the voxel fields' colour does not depend on the view)."""
+    import torch
+    import trimesh
+
+    field = learner.field
+    with torch.no_grad():
+        pts = torch.as_tensor(np.asarray(mesh.vertices), dtype=torch.float32, device=field.table.device)
+        rgb = field.query(pts)[1].mean(1).clamp(0, 1).cpu().numpy() if len(pts) else np.zeros((0, 3))
+    rgba = np.concatenate([np.round(rgb * 255), np.full((len(rgb), 1), 255)], 1).astype(np.uint8)
+    return trimesh.Trimesh(np.asarray(mesh.vertices), np.asarray(mesh.faces), vertex_colors=rgba, process=False)
+
+
+def replay_cameras(folder, flips: Sequence[int] = ()) -> list[dict]:
+    """Every camera of a run folder's captures, in order of iteration: ``{"kind", "iteration",
+    "T_world_cam", "T_obj_cam"}`` with ``kind`` one of :data:`CAMERA_KINDS` (a training view of an
+    iteration at or after an executed flip in ``flips`` is ``"after_flip"``; ``T_obj_cam`` only
+    for training views)."""
+    from actnerf_lite.runfolder import read_jsonl
+
+    first_flip = min(flips) if len(flips) else None
+    out = []
+    for name in ("captures.jsonl", "recovery.jsonl", "set_aside.jsonl"):
+        for row in read_jsonl(folder.captures_dir / name):
+            k = int(row["iteration"])
+            if name == "recovery.jsonl":
+                kind = "reacquisition"
+            elif name == "set_aside.jsonl":
+                kind = "set_aside"
+            else:
+                kind = "initial" if k == 0 else "after_flip" if first_flip is not None and k >= first_flip else "chosen"
+            out.append({"kind": kind, "iteration": k, "T_world_cam": np.array(row["T_world_cam"], float),
+                        "T_obj_cam": np.array(row["T_obj_cam"], float) if "T_obj_cam" in row else None})
+    return sorted(out, key=lambda c: c["iteration"])
+
+
+def replay_timeline(labels: Sequence[str], flips: Sequence[int]) -> dict[str, list[tuple[int, int, int]]]:
+    """Where the iterations and the executed flips (``flips``, :func:`flip_iterations`) fall among
+    the replay's frames, from the recorder's frame ``labels`` (``"<iteration>:<action>"``):
+    ``{"iterations": [(k, first, last frame)], "flips": [(k, first, last frame)]}``; a flip's frames
+    run from the end of its iteration's previous action to its ``"<k>:flip"`` frame (one frame for
+    a flip the robot does not perform: ActiveNeRF's external one)."""
+    parsed = [(int(a), b) for a, _, b in (str(label).partition(":") for label in labels)]
+    iterations: list[tuple[int, int, int]] = []
+    for i, (k, _) in enumerate(parsed):
+        if iterations and iterations[-1][0] == k:
+            iterations[-1] = (k, iterations[-1][1], i)
+        else:
+            iterations.append((k, i, i))
+    out = []
+    for k in flips:
+        ends = [i for i, (kk, action) in enumerate(parsed) if kk == k and action == "flip"]
+        if not ends:
+            continue
+        end = ends[-1]
+        first = next(f for kk, f, _ in iterations if kk == k)
+        actions = [i for i in range(first, end) if parsed[i][1]]
+        out.append((k, actions[-1] + 1 if actions else first, end))
+    return {"iterations": iterations, "flips": out}
+
+
+def _belief_track(cams: list[dict], timeline: dict, final: np.ndarray) -> list[tuple[int, np.ndarray]]:
+    """The believed object pose over the replay: [(first frame, T_world_obj)], changing at the end
+    of each flip. Before a flip it is the pose the last training view before it was fused through
+    (T_world_cam T_obj_cam^-1); after the last one (or without flips) the run's final belief."""
+    flips = timeline["flips"]
+    out = []
+    for n, start in enumerate([0] + [end for _, _, end in flips]):
+        until = flips[n][0] if n < len(flips) else None
+        if until is None:
+            out.append((start, np.asarray(final, float)))
+            continue
+        views = [c for c in cams if c["T_obj_cam"] is not None and c["iteration"] < until
+                 and (n == 0 or c["iteration"] >= flips[n - 1][0])]
+        T = views[-1]["T_world_cam"] @ np.linalg.inv(views[-1]["T_obj_cam"]) if views else np.asarray(final, float)
+        out.append((start, T))
+    return out
+
+
+def _overlay(title: str, counts: dict[str, int], surface: bool, truth_node: str, timeline: dict,
+             n_frames: int, fps: float) -> str:
+    """The replay page's legend (a visibility checkbox per part) and its timeline bar (iterations,
+    flips, a playhead that follows meshcat's animation; a click seeks), with their script."""
+    import html
+
+    rows = [f'<summary>{html.escape(title) if title else "legend"}</summary>',
+            '<div class="h">cameras (the small triangle: the image\'s top)</div>']
+    for kind, (colour, label) in CAMERA_KINDS.items():
+        if counts.get(kind):
+            rows.append(f'<label data-kind="{kind}" title="{html.escape(_KIND_NOTES[kind])}"><input type="checkbox" '
+                        f'checked data-node="{CAMERAS_NODE}/{kind}"><span class="sw" style="background:{colour}">'
+                        f'</span>{html.escape(label)} ({counts[kind]})</label>')
+    rows.append('<div class="h">object</div>')
+    if surface:
+        rows.append(f'<label data-kind="surface" title="marching cubes of the final model in its learned colours, '
+                    f'at the believed object pose"><input type="checkbox" checked data-node="{SURFACE_NODE}">'
+                    'learned surface (its colours)</label>')
+    rows.append(f'<label data-kind="truth" title="the simulator\'s object, drawn see-through"><input '
+                f'type="checkbox" checked data-node="{truth_node}">true object (see-through)</label>')
+    bar = ""
+    if n_frames > 1:
+        span = n_frames - 1
+        pct = lambda f: 100.0 * f / span  # noqa: E731
+        parts = []
+        for n, (k, a, b) in enumerate(timeline["iterations"]):
+            right = b + 1 if b < span else span
+            parts.append(f'<div class="it{n % 2}" title="iteration {k}" style="left:{pct(a):.3f}%;'
+                         f'width:{pct(right) - pct(a):.3f}%">{k}</div>')
+        for k, a, b in timeline["flips"]:
+            parts.append(f'<div class="flip" data-flip="{k}" data-frame="{b}" title="flip of iteration {k}" '
+                         f'style="left:{pct(a):.3f}%;width:max(3px, {pct(b) - pct(a):.3f}%)"></div>'
+                         f'<div class="fliplabel" style="left:{pct(b):.3f}%">flip (iteration {k})</div>')
+        blocks = "grey blocks: the iterations (numbered); " if timeline["iterations"] else ""
+        bar = (f'<div id="actnerf-timeline" data-frames="{n_frames}" data-fps="{fps:g}">'
+               '<button id="actnerf-play" type="button">pause</button>'
+               f'<div id="actnerf-track">{"".join(parts)}<div id="actnerf-head"></div></div>'
+               f'<div id="actnerf-caption">{blocks}<span class="fsw"></span> the flip; red line: now, '
+               'click the bar to go there; <span id="actnerf-time"></span></div></div>')
+    return _OVERLAY_TEMPLATE.replace("@ROWS@", "".join(rows)).replace("@BAR@", bar)
+
+
+_OVERLAY_TEMPLATE = """
+<style>
+  #actnerf-legend { position: fixed; top: 8px; left: 8px; max-width: 300px; z-index: 10; padding: 6px 8px;
+    background: rgba(255, 255, 255, 0.88); border-radius: 4px; font: 12px/1.35 sans-serif; color: #111; }
+  #actnerf-legend summary { font-weight: bold; cursor: pointer; }
+  #actnerf-legend .h { margin-top: 4px; color: #444; font-style: italic; }
+  #actnerf-legend label { display: block; cursor: pointer; }
+  #actnerf-legend input { margin: 0 4px 0 0; vertical-align: -2px; }
+  #actnerf-legend .sw { display: inline-block; width: 16px; height: 4px; margin-right: 5px; vertical-align: 3px; }
+  #actnerf-timeline { position: fixed; left: 8px; right: 8px; bottom: 8px; z-index: 10; padding: 4px 8px;
+    background: rgba(255, 255, 255, 0.88); border-radius: 4px; font: 12px/1.3 sans-serif; color: #111; }
+  #actnerf-play { position: absolute; left: 8px; top: 16px; width: 52px; font-size: 12px; }
+  #actnerf-track { position: relative; height: 20px; margin: 14px 0 2px 64px; cursor: pointer; }
+  #actnerf-track > div { position: absolute; top: 0; height: 100%; box-sizing: border-box; overflow: hidden;
+    font-size: 11px; padding-left: 2px; white-space: nowrap; }
+  #actnerf-track .it0 { background: #d9d9d9; } #actnerf-track .it1 { background: #bdbdbd; }
+  #actnerf-track .flip { background: #ff7f0e; border-right: 2px solid #b35200; padding: 0; }
+  #actnerf-track .fliplabel { top: -14px; height: 14px; overflow: visible; transform: translateX(-50%);
+    color: #b35200; font-weight: bold; padding: 0; }
+  #actnerf-head { width: 2px; margin-left: -1px; padding: 0; background: #d62728; left: 0; }
+  #actnerf-caption { margin-left: 64px; color: #444; }
+  #actnerf-caption .fsw { display: inline-block; width: 12px; height: 9px; background: #ff7f0e; }
+</style>
+<details id="actnerf-legend" open>@ROWS@</details>
+@BAR@
+<script>
+(function () {
+  var node = function (path) { return viewer.scene_tree.find(path.split("/").filter(function (s) { return s; })); };
+  var boxes = document.querySelectorAll("#actnerf-legend input[data-node]");
+  var bar = document.getElementById("actnerf-timeline");
+  var track = document.getElementById("actnerf-track"), head = document.getElementById("actnerf-head");
+  var play = document.getElementById("actnerf-play"), clock = document.getElementById("actnerf-time");
+  var now = function (a) { return a.actions.reduce(function (t, x) { return Math.max(t, x.time); }, 0); };
+  var draw = function () {  // the checkboxes follow the scene (its Scene controls too), the bar the animation
+    boxes.forEach(function (box) { box.checked = node("meshcat/" + box.dataset.node).object.visible; });
+    if (bar) {
+      var a = viewer.animator, t = now(a);
+      head.style.left = (a.duration > 0 ? 100 * t / a.duration : 0) + "%";
+      play.textContent = a.playing ? "pause" : "play";
+      clock.textContent = t.toFixed(1) + " s of " + a.duration.toFixed(1) + " s";
+    }
+  };
+  boxes.forEach(function (box) {
+    box.addEventListener("change", function () {
+      node("meshcat/" + box.dataset.node).set_property("visible", box.checked);
+      viewer.set_dirty();
+      draw();
+    });
+  });
+  if (bar) {
+    track.addEventListener("click", function (e) {
+      var a = viewer.animator, r = track.getBoundingClientRect();
+      var t = Math.max(0, Math.min(1, (e.clientX - r.left) / r.width)) * a.duration;
+      a.seek(t); a.display_progress(t); draw();
+    });
+    play.addEventListener("click", function () {
+      var a = viewer.animator;
+      if (a.playing) { a.pause(); } else { a.play(); }
+      draw();
+    });
+  }
+  var tick = function () { draw(); window.requestAnimationFrame(tick); };
+  window.requestAnimationFrame(tick);
+})();
+</script>
+"""
 
 
 def _body_pose(data, body: int) -> np.ndarray:
@@ -246,15 +490,19 @@ def plot_curves(panels: dict[str, dict[str, list[str | Path]]], metric: str = "p
 
 
 def embed_page(path: str | Path, height: int = 520):
-    """An HTML page (e.g. replay.html) embedded in a notebook cell as an iframe that carries the
-    page itself (``srcdoc``), so the saved notebook still shows it without a server."""
+    """An HTML page (e.g. replay.html) embedded in a notebook cell: an :class:`IPython.display.IFrame`
+    that carries the page itself (``<iframe srcdoc=...>``), so the saved notebook, and a static site
+    made from it, still shows it without a server."""
     import html
 
-    from IPython.display import HTML
+    from IPython.display import IFrame
+
+    class PageFrame(IFrame):
+        iframe = '<iframe srcdoc="{src}" width="{width}" height="{height}" {extras}></iframe>'
 
     page = Path(path).read_text(encoding="utf-8")
-    return HTML(f'<iframe srcdoc="{html.escape(page, quote=True)}" style="width: 100%; height: {height}px; '
-                f'border: none"></iframe>')
+    return PageFrame(html.escape(page, quote=True), "100%", height,
+                     extras=['style="border: none"', f'title="{html.escape(Path(path).name)}"'])
 
 
 def load_model(path: str | Path):
