@@ -24,6 +24,7 @@ COMMANDS = {
     "plan": "plan",
     "reproduce": "reproduce",
     "teach": "teach",
+    "docs": "docs",
 }
 
 
