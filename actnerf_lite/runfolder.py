@@ -350,8 +350,8 @@ SUMMARY_FILES: tuple[str, ...] = ("config.json", "iterations.jsonl", "metrics.js
 
 def export_summaries(src_root: str | Path, dst_root: str | Path) -> list[Path]:
     """Copy the summary files (:data:`SUMMARY_FILES`) of every finished run under ``src_root``
-    to ``dst_root``: a results set small enough to share or commit, from which ``reproduce
-    ... --no-run`` rebuilds the tables and figures (models and captures stay behind)."""
+    to ``dst_root``: a results set small enough to share or commit, from which ``reproduce <table>
+    --no-run`` rebuilds the tables and figures (models and captures stay behind)."""
     out = []
     for src in sorted(Path(src_root).iterdir()):
         if not (src / "metrics.json").exists():

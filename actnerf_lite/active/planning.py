@@ -272,7 +272,7 @@ class Action:
 def sample_candidates(state: RobotState, r0: float, n: int, rng: np.random.Generator,
                       shell: tuple[float, float] = PlannerConfig.shell,
                       centre: np.ndarray | None = None) -> np.ndarray:
-    """``n`` camera-to-world poses in the shell ``shell[0] r0 .. shell[1] r0`` around ``centre``
+    """``n`` camera-to-world poses in the shell from ``shell[0]·r0`` to ``shell[1]·r0`` around ``centre``
     (default: the believed object's centre), uniform in direction and volume, each looking at the
     centre, (n, 4, 4)."""
     if n < 1:

@@ -22,7 +22,7 @@ from actnerf_lite.lie import pose_increment
 
 
 class GroupCorrections:
-    """The trainable corrections ``C_1 .. C_G`` (group 0 is fixed to the identity), each a 6-vector
+    """The trainable corrections ``C_1``, ..., ``C_G`` (group 0 is fixed to the identity), each a 6-vector
     (translation in metres, rotation vector in radians) optimised by its own Adam."""
 
     def __init__(self, device: torch.device | str = "cpu") -> None:

@@ -161,7 +161,7 @@ def initial_shell_radius(obj: ObjectModel, minimum: float) -> float:
 
 def shell_validation_poses(n: int, r0: float, shell: tuple[float, float] = (0.8, 1.2)) -> np.ndarray:
     """``n`` cameras over the whole sphere of directions (a Fibonacci lattice) at distances spread
-    evenly over ``shell[0] r0 .. shell[1] r0`` (a golden-ratio sequence, so that neighbouring
+    evenly from ``shell[0]·r0`` to ``shell[1]·r0`` (a golden-ratio sequence, so that neighbouring
     directions get different distances), aimed at the origin: the same distances as the loop's
     training and candidate views (paper IV-B), (n, 4, 4). Deterministic."""
     if n <= 0:

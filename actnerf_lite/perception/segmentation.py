@@ -66,7 +66,7 @@ def camera_points(depth: np.ndarray, intr: Intrinsics) -> np.ndarray:
 
 @dataclass
 class Plane:
-    """A plane ``n . p + d = 0`` in the camera frame, ``n`` pointing to the table's upper side."""
+    """A plane ``n·p + d = 0`` in the camera frame, ``n`` pointing to the table's upper side."""
 
     normal: np.ndarray
     offset: float

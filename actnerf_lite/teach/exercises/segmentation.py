@@ -90,7 +90,7 @@ def _plane_steps() -> list[Step]:
 
 
 def check_table_plane(answer: Callable) -> None:
-    """``answer(points (N, 3)) -> (normal (3,), offset)``: the table plane ``n . p + d = 0``, n up."""
+    """``answer(points (N, 3)) -> (normal (3,), offset)``: the table plane ``n·p + d = 0``, n up."""
     name = "table_plane"
     centre = np.array([0.0, 0.0, TABLE_TOP_Z])
     for seed in (0, 1):
