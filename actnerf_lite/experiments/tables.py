@@ -568,7 +568,8 @@ def save_figures(name: str, per_section: dict[str, list[LoopConfig]], root: Path
     paths = []
     for section, cfgs in per_section.items():
         path = out / f"{name}_{section}.png"
-        fig = plot_curves(curve_panels(cfgs, root, row_of), "psnr", f"{name}: {SECTIONS[section]}", path)
+        fig = plot_curves(curve_panels(cfgs, root, lambda c: row_label(row_of(c))), "psnr",
+                          f"{name}: {SECTIONS[section]}", path)
         plt.close(fig)
         paths.append(str(path))
     if {"iterations_noflip", "iterations_flip"} <= set(per_section) and name == "table1":
